@@ -1,0 +1,37 @@
+cmake_minimum_required(VERSION 3.20)
+project(sph VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+
+option(SPH_SANITIZE "Sanitizer to build with (address, undefined, ...)" "")
+option(SPH_NATIVE "Tune for the build machine (-march=native)" OFF)
+
+find_package(MPI REQUIRED COMPONENTS CXX)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(HDF5P REQUIRED IMPORTED_TARGET hdf5-openmpi)
+find_package(GTest REQUIRED)
+find_package(SQLite3 REQUIRED)
+
+add_library(sph_warnings INTERFACE)
+target_compile_options(sph_warnings INTERFACE -Wall -Wextra -Wshadow)
+if(SPH_SANITIZE)
+  target_compile_options(sph_warnings INTERFACE -fsanitize=${SPH_SANITIZE} -fno-omit-frame-pointer)
+  target_link_options(sph_warnings INTERFACE -fsanitize=${SPH_SANITIZE})
+endif()
+if(SPH_NATIVE)
+  target_compile_options(sph_warnings INTERFACE -march=native)
+endif()
+
+add_subdirectory(engine)
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/service/CMakeLists.txt)
+  add_subdirectory(service)
+endif()
+
+enable_testing()
+add_subdirectory(tests)

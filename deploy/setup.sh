@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Installs every Debian package the project needs and builds it. Safe to run again.
+#   deploy/setup.sh            install packages (if missing) and build into build/
+#   SPH_BUILD_TYPE=Debug deploy/setup.sh
+set -euo pipefail
+here=$(cd "$(dirname "$0")/.." && pwd)
+packages=(
+  build-essential cmake pkg-config git
+  openmpi-bin libopenmpi-dev
+  libeigen3-dev
+  libhdf5-openmpi-dev hdf5-tools
+  nlohmann-json3-dev
+  libgtest-dev googletest
+  libsqlite3-dev sqlite3
+  libcpp-httplib-dev
+  python3-matplotlib python3-numpy python3-h5py
+)
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if ((${#missing[@]})); then
+  echo "setup: installing ${missing[*]}"
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO=sudo
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+cmake -S "$here" -B "$here/build" -DCMAKE_BUILD_TYPE="${SPH_BUILD_TYPE:-Release}" >/dev/null
+cmake --build "$here/build" -j"$(nproc)"
+echo "setup: built $here/build/bin/sph-engine"

@@ -1,0 +1,21 @@
+# sph::case  - case parsing, validation, overrides (JSON only; also linked by the service)
+add_library(sph_case io/case.cpp)
+add_library(sph::case ALIAS sph_case)
+target_include_directories(sph_case PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(sph_case PUBLIC nlohmann_json::nlohmann_json PRIVATE sph_warnings)
+target_compile_features(sph_case PUBLIC cxx_std_20)
+
+# sph::io - HDF5 snapshots, XDMF, gauges, summary
+add_library(sph_io io/snapshot.cpp)
+add_library(sph::io ALIAS sph_io)
+target_include_directories(sph_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(sph_io PUBLIC sph_case MPI::MPI_CXX PkgConfig::HDF5P PRIVATE sph_warnings)
+
+# sph::engine - particles, kernels, cell list, physics, solver (no MPI in core/physics)
+add_library(sph_engine physics/solver.cpp app/run.cpp)
+add_library(sph::engine ALIAS sph_engine)
+target_include_directories(sph_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(sph_engine PUBLIC sph_io sph_case Eigen3::Eigen MPI::MPI_CXX PRIVATE sph_warnings)
+
+add_executable(sph-engine app/main.cpp)
+target_link_libraries(sph-engine PRIVATE sph_engine sph_warnings)

@@ -1,0 +1,111 @@
+// Case files: parse, validate, apply overrides, resolve defaults.
+// One library used by the engine and by the service (the service never parses cases itself).
+// Every error names the JSON path (e.g. "/fluid_blocks/0/max/1") and what was expected.
+#pragma once
+
+#include <array>
+#include <filesystem>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+namespace sph::io {
+
+using json = nlohmann::json;
+
+// One validation problem: a JSON pointer path and a human message saying what was expected.
+struct CaseProblem {
+  std::string path;     // JSON pointer, "" for the document root, e.g. "/physics/alpha"
+  std::string message;  // e.g. "expected a number in [0, 1], got -0.5"
+};
+
+// Thrown by load_case/parse_case. what() is "<path>: <message>" of the first problem.
+class CaseError : public std::runtime_error {
+ public:
+  explicit CaseError(std::vector<CaseProblem> problems);
+  const std::vector<CaseProblem>& problems() const { return problems_; }
+
+ private:
+  std::vector<CaseProblem> problems_;
+};
+
+// An axis-aligned box; min/max have `dimension` entries.
+struct Box {
+  std::array<double, 3> min{0, 0, 0};
+  std::array<double, 3> max{0, 0, 0};
+};
+
+// gauges[i]: kind is one of "front", "pressure", "elevation", "kinetic_energy".
+struct GaugeSpec {
+  std::string name;
+  std::string kind;
+  std::array<double, 3> position{0, 0, 0};  // "pressure": the probe point
+  std::array<double, 2> x{0, 0};            // "elevation": x (and y in 3D) of the vertical line
+  int axis = 0;                             // "front": axis along which the front advances (0 = x)
+};
+
+struct CaseConfig {
+  int dimension = 2;
+  std::array<double, 3> gravity{0, -9.81, 0};
+  double particle_spacing = 0;  // m
+  Box tank;                     // inside of the closed box of walls
+  bool open_top = false;        // tank.open_top
+  std::vector<Box> fluid_blocks;
+
+  // fluid
+  double density = 1000;     // kg/m^3
+  double sound_speed = 0;    // m/s, resolved (a {"factor","reference_height"} form becomes k*sqrt(|g| H))
+
+  // time
+  double time_end = 0;            // s
+  std::optional<double> dt_fixed; // empty when "auto"
+  double cfl = 0.2;
+
+  // physics
+  std::string kernel = "wendland_c2";  // or "cubic_spline"
+  double smoothing_ratio = 1.3;        // h / particle_spacing
+  double alpha = 0.01;                 // artificial viscosity, seed eq. (3)
+  double delta_sph = 0.1;              // δ of seed eq. (5); 0 turns the term off
+  bool shifting = true;
+  std::string wall = "free_slip";      // or "no_slip"
+
+  // output
+  double snapshot_interval = 0.1;  // s; 0 = only the final snapshot
+  double gauge_interval = 0.01;    // s
+
+  std::vector<GaugeSpec> gauges;
+
+  // decomposition (MPI issue): empty = "auto"
+  std::vector<int> decomposition_grid;
+
+  // load_balance (load-balance issue)
+  std::string lb_measure = "none";  // "particles" | "time" | "cpu_time" | "none"
+  double lb_tolerance = 0.1;
+  int lb_interval = 10;
+  bool lb_initial = false;
+
+  // telemetry
+  int telemetry_interval = 1;
+
+  // The case after overrides, with every default filled in; written as summary.resolved_case.
+  json resolved;
+};
+
+// Apply one "--set KEY=VALUE" override to a case document. KEY is a dotted path
+// ("time.end", "fluid_blocks.0.max.1"); VALUE is parsed as JSON, else taken as a string.
+// Throws CaseError naming the key when it is malformed.
+void apply_override(json& doc, const std::string& key_equals_value);
+
+// Validate a case document and return every problem found (empty = valid). Never throws.
+std::vector<CaseProblem> validate_case(const json& doc);
+
+// Validate and resolve. Throws CaseError.
+CaseConfig parse_case(const json& doc);
+
+// Read a file (JSON parse errors become a CaseError at path ""), apply overrides in order, parse.
+CaseConfig load_case(const std::filesystem::path& file, const std::vector<std::string>& overrides = {});
+
+}  // namespace sph::io
