@@ -8,6 +8,7 @@ endif()
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
 option(SPH_SANITIZE "Sanitizer to build with (address, undefined, ...)" "")
+option(SPH_WITH_SERVICE "Build the HTTP service" ON)
 option(SPH_NATIVE "Tune for the build machine (-march=native)" OFF)
 
 find_package(MPI REQUIRED COMPONENTS CXX)
@@ -29,7 +30,7 @@ if(SPH_NATIVE)
 endif()
 
 add_subdirectory(engine)
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/service/CMakeLists.txt)
+if(SPH_WITH_SERVICE AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/service/CMakeLists.txt)
   add_subdirectory(service)
 endif()
 

@@ -43,7 +43,7 @@ struct GaugeSpec {
   std::string name;
   std::string kind;
   std::array<double, 3> position{0, 0, 0};  // "pressure": the probe point
-  std::array<double, 2> x{0, 0};            // "elevation": x (and y in 3D) of the vertical line
+  std::array<double, 2> x{0, 0};            // "elevation": x (and z in 3D) of the vertical line
   int axis = 0;                             // "front": axis along which the front advances (0 = x)
 };
 
@@ -66,7 +66,7 @@ struct CaseConfig {
 
   // physics
   std::string kernel = "wendland_c2";  // or "cubic_spline"
-  double smoothing_ratio = 1.3;        // h / particle_spacing
+  double smoothing_ratio = 1.5;        // h / particle_spacing (1.5: 24 neighbours, B = 0.997 I on a lattice)
   double alpha = 0.01;                 // artificial viscosity, seed eq. (3)
   double delta_sph = 0.1;              // δ of seed eq. (5); 0 turns the term off
   bool shifting = true;

@@ -1,0 +1,625 @@
+#include "physics/solver.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <numeric>
+#include <stdexcept>
+
+#include <Eigen/Dense>
+
+#include "physics/pair_terms.hpp"
+
+namespace sph {
+
+namespace {
+
+constexpr int vertical_axis = 1;     // y is vertical in 2D and 3D
+constexpr double visc_eps = 0.01;    // ε of π_ij's regularisation, in units of h²
+constexpr double density_band = 0.3; // |ρ/ρ0 - 1| above this is unstable
+constexpr double lost_fraction_limit = 0.01;
+constexpr double shift_A = 2.0;      // A of the shifting diffusion D = A h |u| dt (Lind et al. 2012)
+constexpr double surface_lambda = 0.75, isolated_lambda = 0.2;  // Marrone et al. 2010 thresholds
+
+// Coordinates along one axis of the extended lattice: below the wall, inside, above the wall.
+struct AxisCoords {
+  std::vector<double> v;
+  std::vector<int> side;  // -1 below min, 0 inside, +1 above max
+};
+
+AxisCoords axis_coords(double lo, double hi, double dx, int layers, bool with_upper) {
+  AxisCoords c;
+  for (int k = layers - 1; k >= 0; --k) {
+    c.v.push_back(lo - (k + 0.5) * dx);
+    c.side.push_back(-1);
+  }
+  const auto n = static_cast<long>(std::floor((hi - lo) / dx + 1e-9));
+  for (long i = 0; i < n; ++i) {
+    c.v.push_back(lo + (static_cast<double>(i) + 0.5) * dx);
+    c.side.push_back(0);
+  }
+  if (with_upper)
+    for (int k = 0; k < layers; ++k) {
+      c.v.push_back(hi + (k + 0.5) * dx);
+      c.side.push_back(+1);
+    }
+  return c;
+}
+
+template <int D>
+double min_eigenvalue(const Eigen::Matrix<double, D, D>& B) {
+  if constexpr (D == 2) {
+    const double tr = B(0, 0) + B(1, 1);
+    const double diff = B(0, 0) - B(1, 1);
+    return 0.5 * tr - std::sqrt(0.25 * diff * diff + B(0, 1) * B(0, 1));
+  } else {
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, D, D>> es(B, Eigen::EigenvaluesOnly);
+    return es.eigenvalues()(0);
+  }
+}
+
+template <class T>
+void permute(std::vector<T>& v, const std::vector<std::uint32_t>& order, std::vector<T>& scratch) {
+  scratch.resize(order.size());
+  for (std::size_t k = 0; k < order.size(); ++k) scratch[k] = v[order[k]];
+  v.swap(scratch);
+}
+
+}  // namespace
+
+template <int D>
+Solver<D>::Solver(const io::CaseConfig& cfg) {
+  if (cfg.dimension != D) throw std::invalid_argument("solver dimension mismatch");
+  p_.dx = cfg.particle_spacing;
+  p_.h = cfg.smoothing_ratio * cfg.particle_spacing;
+  p_.rho0 = cfg.density;
+  p_.c0 = cfg.sound_speed;
+  p_.volume = std::pow(p_.dx, D);
+  p_.alpha = cfg.alpha;
+  p_.delta = cfg.delta_sph;
+  p_.shifting = cfg.shifting;
+  p_.no_slip = cfg.wall == "no_slip";
+  p_.kernel = kernel_from_name(cfg.kernel);
+  p_.cfl = cfg.cfl;
+  p_.dt_fixed = cfg.dt_fixed;
+  p_.gravity = cfg.gravity;
+  kernel_ = Kernel<D>(p_.kernel, p_.h);
+  tank_ = cfg.tank;
+  open_top_ = cfg.open_top;
+
+  const double dx = p_.dx;
+  const int layers = static_cast<int>(std::ceil(kernel_.support / dx - 1e-9));
+
+  // Fluid: lattice points of each block, hydrostatic pressure below the block's top.
+  const double g_down = -p_.gravity[vertical_axis];
+  const double c2 = p_.c0 * p_.c0;
+  for (const auto& b : cfg.fluid_blocks) {
+    std::array<long, D> n{};
+    for (int a = 0; a < D; ++a) n[a] = static_cast<long>(std::floor((b.max[a] - b.min[a]) / dx + 1e-9));
+    std::array<long, D> i{};
+    const long total = std::accumulate(n.begin(), n.end(), 1L, std::multiplies<>());
+    for (long k = 0; k < total; ++k) {
+      long rem = k;
+      for (int a = 0; a < D; ++a) {
+        i[a] = rem % n[a];
+        rem /= n[a];
+      }
+      for (int a = 0; a < D; ++a) x_[a].push_back(b.min[a] + (static_cast<double>(i[a]) + 0.5) * dx);
+      for (int a = 0; a < D; ++a) u_[a].push_back(0.0);
+      // Exact hydrostatics of the linear EOS, dp/dy = -ρ g: ρ = ρ0 exp(g d / c²). Each particle's
+      // mass is its initial density times its lattice volume, so V_i = dx^D at rest.
+      const double depth = b.max[vertical_axis] - x_[vertical_axis].back();
+      rho_.push_back(p_.rho0 * std::exp(g_down * depth / c2));
+      mass_.push_back(rho_.back() * p_.volume);
+      key_.push_back(key_.size());
+      ghost_ref_.push_back(-1);
+    }
+  }
+  n_fluid_ = key_.size();
+
+  // Ghost walls: the extended lattice outside the tank, `layers` deep; the top only if closed.
+  std::array<AxisCoords, D> ax;
+  for (int a = 0; a < D; ++a)
+    ax[a] = axis_coords(tank_.min[a], tank_.max[a], dx, layers, !(open_top_ && a == vertical_axis));
+  std::array<std::size_t, D> na{};
+  std::size_t total = 1;
+  for (int a = 0; a < D; ++a) total *= (na[a] = ax[a].v.size());
+  for (std::size_t k = 0; k < total; ++k) {
+    std::size_t rem = k;
+    GhostNode<D> gn;
+    std::array<double, D> pos{};
+    for (int a = 0; a < D; ++a) {
+      const std::size_t ia = rem % na[a];
+      rem /= na[a];
+      pos[a] = ax[a].v[ia];
+      const int s = ax[a].side[ia];
+      gn.node[a] = s < 0 ? 2 * tank_.min[a] - pos[a] : s > 0 ? 2 * tank_.max[a] - pos[a] : pos[a];
+      if (s != 0) gn.mirror |= static_cast<std::uint8_t>(1u << a);
+    }
+    if (gn.mirror == 0) continue;  // inside the tank: fluid space
+    for (int a = 0; a < D; ++a) {
+      x_[a].push_back(pos[a]);
+      u_[a].push_back(0.0);
+    }
+    rho_.push_back(p_.rho0);
+    mass_.push_back(p_.rho0 * p_.volume);
+    key_.push_back(ghost_bit | ghosts_.size());
+    ghost_ref_.push_back(static_cast<std::int32_t>(ghosts_.size()));
+    ghosts_.push_back(gn);
+  }
+  n_ghost_ = ghosts_.size();
+
+  // Global lattice: cells of kernel support plus a skin that covers the motion within a step.
+  skin_ = std::max(p_.cfl, 0.1) * p_.h;
+  Lattice<D>& lat = cells_.lattice;
+  lat.cell = kernel_.support + skin_;
+  for (int a = 0; a < D; ++a) {
+    double lo = tank_.min[a] - layers * dx;
+    double hi = tank_.max[a] + layers * dx;
+    if (open_top_ && a == vertical_axis) hi += tank_.max[a] - tank_.min[a];  // room to splash
+    lat.origin[a] = lo - lat.cell;
+    lat.dims[a] = static_cast<int>(std::ceil((hi - lo) / lat.cell)) + 2;
+  }
+  for (auto& g : ghosts_) g.node_cell = lat.cell_of(g.node.data());
+
+  const std::size_t n = key_.size();
+  pres_.assign(n, 0.0);
+  lost_flag_.assign(n, 0);
+  update_pressure();
+  sort_particles();
+  ghost_pass();  // wall values of the initial state, for gauges and output at t = 0
+}
+
+template <int D>
+void Solver<D>::update_pressure() {
+  const double c2 = p_.c0 * p_.c0;
+  for (std::size_t i = 0; i < rho_.size(); ++i) pres_[i] = terms::pressure_from_density(rho_[i], p_.rho0, c2);
+}
+
+template <int D>
+void Solver<D>::sort_particles() {
+  const std::size_t n = key_.size();
+  std::array<const double*, D> pos;
+  for (int a = 0; a < D; ++a) pos[a] = x_[a].data();
+  cells_.build(n, pos, key_.data());
+  const auto& ord = cells_.order;
+  std::vector<double> sd;
+  for (int a = 0; a < D; ++a) {
+    permute(x_[a], ord, sd);
+    permute(u_[a], ord, sd);
+  }
+  permute(rho_, ord, sd);
+  permute(pres_, ord, sd);
+  permute(mass_, ord, sd);
+  std::vector<std::uint64_t> sk;
+  permute(key_, ord, sk);
+  std::vector<std::int32_t> sg;
+  permute(ghost_ref_, ord, sg);
+  std::vector<std::uint8_t> sl;
+  permute(lost_flag_, ord, sl);
+
+  const auto outside = static_cast<std::uint32_t>(cells_.lattice.cell_count());
+  fluid_idx_.clear();
+  ghost_idx_.clear();
+  lost_ = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (ghost_ref_[i] >= 0) {
+      ghost_idx_.push_back(static_cast<std::uint32_t>(i));
+    } else if (cells_.cell[i] == outside) {
+      lost_flag_[i] = 1;  // left the lattice: frozen, kept for output, counted as lost
+      ++lost_;
+    } else {
+      fluid_idx_.push_back(static_cast<std::uint32_t>(i));
+    }
+  }
+  for (int a = 0; a < D; ++a) {
+    x0_[a].resize(n);
+    u0_[a].resize(n);
+    acc_[a].assign(n, 0.0);
+    grad_[a].assign(n, 0.0);
+    normal_[a].assign(n, 0.0);
+    shift_[a].assign(n, 0.0);
+  }
+  rho0_.resize(n);
+  drho_.assign(n, 0.0);
+  lambda_.assign(n, 1.0);
+  near_surface_.assign(n, 0);
+  rows_ = cells_.lattice.row_offsets();
+}
+
+template <int D>
+template <class Fn>
+void Solver<D>::for_each_neighbour_range(std::uint32_t cell, Fn&& fn) const {
+  const std::uint32_t* start = cells_.start.data();
+  for (const std::int64_t off : rows_) {
+    const std::int64_t c = static_cast<std::int64_t>(cell) + off;
+    fn(start[c], start[c + 3]);
+  }
+}
+
+template <int D>
+void Solver<D>::ghost_pass() {
+  using Mat = Eigen::Matrix<double, D + 1, D + 1>;
+  using Vec = Eigen::Matrix<double, D + 1, 1>;
+  const double s2 = kernel_.support * kernel_.support;
+  const double inv_h = 1.0 / p_.h;
+  const double c2 = p_.c0 * p_.c0;
+  const double* M = mass_.data();
+  for (const std::uint32_t g : ghost_idx_) {
+    const GhostNode<D>& gn = ghosts_[static_cast<std::size_t>(ghost_ref_[g])];
+    Mat A = Mat::Zero();
+    Vec b_rho = Vec::Zero();
+    std::array<Vec, D> b_u;
+    for (auto& v : b_u) v = Vec::Zero();
+    double wsum = 0;
+    int count = 0;
+    if (gn.node_cell < cells_.lattice.cell_count()) {
+      for_each_neighbour_range(gn.node_cell, [&](std::uint32_t b, std::uint32_t e) {
+        for (std::uint32_t j = b; j < e; ++j) {
+          if (ghost_ref_[j] >= 0) continue;
+          Vec d;
+          d(0) = 1;
+          double r2 = 0;
+          for (int a = 0; a < D; ++a) {
+            const double da = x_[a][j] - gn.node[a];
+            r2 += da * da;
+            d(a + 1) = da * inv_h;
+          }
+          if (r2 >= s2) continue;
+          const double w = kernel_.value(std::sqrt(r2)) * M[j] / rho_[j];
+          A.noalias() += w * d * d.transpose();
+          b_rho += (w * rho_[j]) * d;
+          for (int a = 0; a < D; ++a) b_u[a] += (w * u_[a][j]) * d;
+          wsum += w;
+          ++count;
+        }
+      });
+    }
+    double rho_n = p_.rho0;
+    std::array<double, D> u_n{}, grad_n{};
+    if (count > 0) {
+      // Linear MLS (exact for linear fields) when the node is well surrounded; Shepard otherwise.
+      Eigen::LDLT<Mat> ldlt(A);
+      const bool mls = count > D + 2 && ldlt.info() == Eigen::Success && ldlt.rcond() > 1e-4;
+      if (mls) {
+        const Vec a_rho = ldlt.solve(b_rho);
+        rho_n = a_rho(0);
+        for (int a = 0; a < D; ++a) grad_n[a] = a_rho(a + 1) * inv_h;
+        for (int a = 0; a < D; ++a) u_n[a] = ldlt.solve(b_u[a])(0);
+      } else {
+        rho_n = b_rho(0) / wsum;
+        for (int a = 0; a < D; ++a) u_n[a] = b_u[a](0) / wsum;
+      }
+    }
+    // Pressure: the node's value plus the hydrostatic increment to the ghost (Marrone 2011),
+    // i.e. ∂p/∂n = ρ g·n at the wall.
+    double dp = 0;
+    for (int a = 0; a < D; ++a) dp += p_.gravity[a] * (x_[a][g] - gn.node[a]);
+    const double p_g = count > 0 ? terms::pressure_from_density(rho_n, p_.rho0, c2) + rho_n * dp : 0.0;
+    pres_[g] = p_g;
+    rho_[g] = terms::density_from_pressure(p_g, p_.rho0, c2);
+    // Ghosts sit on the wall lattice: V = dx^D.
+    mass_[g] = rho_[g] * p_.volume;
+    for (int a = 0; a < D; ++a) {
+      grad_[a][g] = grad_n[a];
+      const bool flip = p_.no_slip || ((gn.mirror >> a) & 1u);
+      u_[a][g] = flip ? -u_n[a] : u_n[a];
+    }
+  }
+}
+
+template <int D>
+void Solver<D>::density_gradient_pass() {
+  using Mat = Eigen::Matrix<double, D, D>;
+  const double s2 = kernel_.support * kernel_.support;
+  const double* M = mass_.data();
+  std::array<const double*, D> X;
+  for (int a = 0; a < D; ++a) X[a] = x_[a].data();
+  const double* R = rho_.data();
+  const std::uint32_t* cell = cells_.cell.data();
+  for (const std::uint32_t i : fluid_idx_) {
+    double B[D][D] = {};
+    double G[D] = {}, Gam[D] = {};
+    double xi[D];
+    for (int a = 0; a < D; ++a) xi[a] = X[a][i];
+    const double rho_i = R[i];
+    for_each_neighbour_range(cell[i], [&](std::uint32_t b, std::uint32_t e) {
+      for (std::uint32_t j = b; j < e; ++j) {
+        double r[D];
+        double r2 = 0;
+        for (int a = 0; a < D; ++a) {
+          r[a] = xi[a] - X[a][j];
+          r2 += r[a] * r[a];
+        }
+        if (r2 >= s2 || j == i) continue;
+        const double F = kernel_.grad_factor(std::sqrt(r2));
+        const double V = M[j] / R[j];
+        const double w = terms::renormalisation_weight(F, V);
+        const double fv = F * V;
+        const double drho = (R[j] - rho_i) * fv;
+        for (int a = 0; a < D; ++a) {
+          for (int c = a; c < D; ++c) B[a][c] += w * r[a] * r[c];
+          G[a] += drho * r[a];
+          Gam[a] += fv * r[a];
+        }
+      }
+    });
+    Mat Bm;
+    for (int a = 0; a < D; ++a)
+      for (int c = a; c < D; ++c) Bm(a, c) = Bm(c, a) = B[a][c];
+    const double lam = min_eigenvalue<D>(Bm);
+    lambda_[i] = lam;
+    // L_i = B_i^{-1} (seed eq. 6); for a particle with a nearly empty support B is singular,
+    // and the plain (unrenormalised) gradient is used instead.
+    Mat L = lam > 1e-3 ? Mat(Bm.inverse()) : Mat::Identity();
+    Eigen::Matrix<double, D, 1> Gv, Nv;
+    for (int a = 0; a < D; ++a) {
+      Gv(a) = G[a];
+      Nv(a) = Gam[a];
+    }
+    const Eigen::Matrix<double, D, 1> g = L * Gv;
+    Eigen::Matrix<double, D, 1> nrm = -(L * Nv);
+    const double nn = nrm.norm();
+    if (nn > 0) nrm /= nn;
+    for (int a = 0; a < D; ++a) {
+      grad_[a][i] = g(a);
+      normal_[a][i] = nrm(a);
+    }
+  }
+}
+
+template <int D>
+template <bool Delta, bool Shift>
+void Solver<D>::force_pass() {
+  const double s2 = kernel_.support * kernel_.support;
+  const double* M = mass_.data();
+  const double alpha_h_c = p_.alpha * p_.h * p_.c0;
+  const double eps_h2 = visc_eps * p_.h * p_.h;
+  const double delta_h_c = p_.delta * p_.h * p_.c0;
+  const double inv_W_dx = 1.0 / kernel_.value(p_.dx);
+  std::array<const double*, D> X, U, Gr;
+  for (int a = 0; a < D; ++a) {
+    X[a] = x_[a].data();
+    U[a] = u_[a].data();
+    Gr[a] = grad_[a].data();
+  }
+  const double* R = rho_.data();
+  const double* P = pres_.data();
+  const double* Lam = lambda_.data();
+  const std::uint32_t* cell = cells_.cell.data();
+  double max_acc = 0;
+  for (const std::uint32_t i : fluid_idx_) {
+    double ap[D] = {}, av[D] = {}, sh[D] = {};
+    double div = 0, diff = 0;
+    bool near = false;
+    double xi[D], ui[D], gi[D];
+    for (int a = 0; a < D; ++a) {
+      xi[a] = X[a][i];
+      ui[a] = U[a][i];
+      gi[a] = Gr[a][i];
+    }
+    const double rho_i = R[i], p_i = P[i];
+    for_each_neighbour_range(cell[i], [&](std::uint32_t b, std::uint32_t e) {
+      for (std::uint32_t j = b; j < e; ++j) {
+        double r[D];
+        double r2 = 0;
+        for (int a = 0; a < D; ++a) {
+          r[a] = xi[a] - X[a][j];
+          r2 += r[a] * r[a];
+        }
+        if (r2 >= s2 || j == i) continue;
+        const double rr = std::sqrt(r2);
+        const double F = kernel_.grad_factor(rr);
+        const double V = M[j] / R[j];
+        double ur = 0;
+        for (int a = 0; a < D; ++a) ur += (ui[a] - U[a][j]) * r[a];
+        const double cp = terms::pressure(p_i, P[j], F, V);
+        const double cv = terms::viscosity(alpha_h_c, ur, r2, eps_h2, F, V);
+        div += terms::divergence(ur, F, V);
+        if constexpr (Delta) {
+          double gr = 0;
+          for (int a = 0; a < D; ++a) gr += (gi[a] + Gr[a][j]) * r[a];
+          diff += terms::density_diffusion(rho_i, R[j], gr, F, V);
+        }
+        double cs = 0;
+        if constexpr (Shift) {
+          cs = terms::shifting(kernel_.value(rr), inv_W_dx, F, V);
+          near = near || Lam[j] < surface_lambda;
+        }
+        for (int a = 0; a < D; ++a) {
+          ap[a] += cp * r[a];
+          av[a] += cv * r[a];
+          if constexpr (Shift) sh[a] += cs * r[a];
+        }
+      }
+    });
+    double a2 = 0;
+    for (int a = 0; a < D; ++a) {
+      const double acc = ap[a] / rho_i + av[a] + p_.gravity[a];
+      acc_[a][i] = acc;
+      a2 += acc * acc;
+      if constexpr (Shift) shift_[a][i] = sh[a];
+    }
+    if constexpr (Shift) near_surface_[i] = near;
+    max_acc = std::max(max_acc, a2);
+    drho_[i] = rho_i * div + (Delta ? delta_h_c * diff : 0.0);
+  }
+  max_acc_ = std::sqrt(max_acc);
+}
+
+template <int D>
+void Solver<D>::compute_rates(bool with_shifting) {
+  ghost_pass();
+  density_gradient_pass();
+  const bool delta = p_.delta > 0;
+  if (delta && with_shifting) force_pass<true, true>();
+  else if (delta) force_pass<true, false>();
+  else if (with_shifting) force_pass<false, true>();
+  else force_pass<false, false>();
+}
+
+template <int D>
+double Solver<D>::stable_dt() const {
+  double umax2 = 0;
+  for (const std::uint32_t i : fluid_idx_) {
+    double u2 = 0;
+    for (int a = 0; a < D; ++a) u2 += u_[a][i] * u_[a][i];
+    umax2 = std::max(umax2, u2);
+  }
+  double gmag = 0;
+  for (int a = 0; a < D; ++a) gmag += p_.gravity[a] * p_.gravity[a];
+  const double amax = std::max(max_acc_, std::sqrt(gmag));
+  const double h = p_.h;
+  double dt = p_.cfl * h / (p_.c0 + std::sqrt(umax2));
+  if (amax > 0) dt = std::min(dt, 0.25 * std::sqrt(h / amax));
+  if (p_.alpha > 0) {
+    const double nu = p_.alpha * h * p_.c0 / (2.0 * (D + 2));  // equivalent kinematic viscosity
+    dt = std::min(dt, 0.125 * h * h / nu);
+  }
+  return dt;
+}
+
+template <int D>
+double Solver<D>::fixed_dt_bound(std::string* which) const {
+  const double h = p_.h;
+  double gmag = 0;
+  for (int a = 0; a < D; ++a) gmag += p_.gravity[a] * p_.gravity[a];
+  gmag = std::sqrt(gmag);
+  double bound = 0.5 * h / p_.c0;  // acoustic CFL with Courant number 0.5
+  std::string name = "acoustic CFL bound 0.5*h/c0";
+  if (gmag > 0 && 0.25 * std::sqrt(h / gmag) < bound) {
+    bound = 0.25 * std::sqrt(h / gmag);
+    name = "body-force bound 0.25*sqrt(h/|g|)";
+  }
+  if (p_.alpha > 0) {
+    const double nu = p_.alpha * h * p_.c0 / (2.0 * (D + 2));
+    if (0.125 * h * h / nu < bound) {
+      bound = 0.125 * h * h / nu;
+      name = "viscous bound 0.125*h^2/nu";
+    }
+  }
+  if (which) *which = name;
+  return bound;
+}
+
+template <int D>
+void Solver<D>::keep_inside_walls() {
+  // Ghost walls repel only through pressure; a particle that still crosses a wall surface is
+  // mirrored back (and counted, so a run can show that it never happened).
+  for (const std::uint32_t i : fluid_idx_) {
+    for (int a = 0; a < D; ++a) {
+      double& xa = x_[a][i];
+      if (xa < tank_.min[a]) {
+        xa = 2 * tank_.min[a] - xa;
+        u_[a][i] = std::abs(u_[a][i]);
+        ++wall_reflections_;
+      } else if (xa > tank_.max[a] && !(open_top_ && a == vertical_axis)) {
+        xa = 2 * tank_.max[a] - xa;
+        u_[a][i] = -std::abs(u_[a][i]);
+        ++wall_reflections_;
+      }
+    }
+  }
+}
+
+template <int D>
+double Solver<D>::step() {
+  sort_particles();
+  for (const std::uint32_t i : fluid_idx_) {
+    for (int a = 0; a < D; ++a) {
+      x0_[a][i] = x_[a][i];
+      u0_[a][i] = u_[a][i];
+    }
+    rho0_[i] = rho_[i];
+  }
+  const double dt = p_.dt_fixed ? *p_.dt_fixed : stable_dt();
+  const double c2 = p_.c0 * p_.c0;
+
+  // Predictor: half step with the rates at t^n.
+  compute_rates(false);
+  double disp2 = 0;
+  for (const std::uint32_t i : fluid_idx_) {
+    double d2 = 0;
+    for (int a = 0; a < D; ++a) {
+      const double dxa = 0.5 * dt * u0_[a][i];
+      x_[a][i] = x0_[a][i] + dxa;
+      u_[a][i] = u0_[a][i] + 0.5 * dt * acc_[a][i];
+      d2 += dxa * dxa;
+    }
+    disp2 = std::max(disp2, d2);
+    rho_[i] = rho0_[i] + 0.5 * dt * drho_[i];
+    pres_[i] = terms::pressure_from_density(rho_[i], p_.rho0, c2);
+  }
+  if (std::sqrt(disp2) > 0.5 * skin_)
+    throw std::runtime_error("time step too large for the neighbour-list skin: a particle moved " +
+                             std::to_string(std::sqrt(disp2)) + " m in half a step");
+
+  // Corrector: rates at t^{n+1/2}; φ^{n+1} = φ^n + dt F^{n+1/2}, r^{n+1} = r^n + dt u^{n+1/2}.
+  compute_rates(p_.shifting);
+  const double shift_coef = -shift_A * p_.h * dt;  // times |u_i|: Lind et al. 2012, Khayyer et al. 2017
+  const double shift_max = 0.2 * p_.dx;
+  for (const std::uint32_t i : fluid_idx_) {
+    for (int a = 0; a < D; ++a) {
+      const double uh = u0_[a][i] + 0.5 * dt * acc_[a][i];
+      x_[a][i] = x0_[a][i] + dt * uh;
+      u_[a][i] = u0_[a][i] + dt * acc_[a][i];
+    }
+    rho_[i] = rho0_[i] + dt * drho_[i];
+    pres_[i] = terms::pressure_from_density(rho_[i], p_.rho0, c2);
+    if (p_.shifting) {
+      // Shifting δr = -A h |u| dt ∇C (Lind et al. 2012; Khayyer, Gotoh & Shimizu 2017, with the
+      // anti-clumping term of Sun et al. 2017 in ∇C). Proportional to the particle's own motion,
+      // so fluid at rest is not stirred. Free-surface treatment: none for
+      // isolated particles, only tangential at the free surface and within one kernel support
+      // of it (where the truncated support would push particles out of the fluid), full in the bulk.
+      const double lam = lambda_[i];
+      if (lam < isolated_lambda) continue;
+      double s[D];
+      double sn = 0, speed2 = 0;
+      for (int a = 0; a < D; ++a) speed2 += u_[a][i] * u_[a][i];
+      const double coef = shift_coef * std::sqrt(speed2);
+      for (int a = 0; a < D; ++a) {
+        s[a] = coef * shift_[a][i];
+        sn += s[a] * normal_[a][i];
+      }
+      if (lam < surface_lambda || near_surface_[i])
+        for (int a = 0; a < D; ++a) s[a] -= sn * normal_[a][i];
+      double s2 = 0;
+      for (int a = 0; a < D; ++a) s2 += s[a] * s[a];
+      const double scale = s2 > shift_max * shift_max ? shift_max / std::sqrt(s2) : 1.0;
+      for (int a = 0; a < D; ++a) x_[a][i] += scale * s[a];
+    }
+  }
+  keep_inside_walls();
+  t_ += dt;
+  ++steps_;
+  return dt;
+}
+
+template <int D>
+std::optional<Instability> Solver<D>::check_stability() const {
+  std::optional<Instability> worst;
+  auto consider = [&](std::uint32_t i, const char* why) {
+    if (!worst || gid(i) < worst->particle) {
+      Instability ins{why, gid(i), {}};
+      for (int a = 0; a < D; ++a) ins.position[a] = x_[a][i];
+      worst = ins;
+    }
+  };
+  for (const std::uint32_t i : fluid_idx_) {
+    bool finite = std::isfinite(rho_[i]);
+    for (int a = 0; a < D; ++a) finite = finite && std::isfinite(x_[a][i]) && std::isfinite(u_[a][i]);
+    if (!finite) consider(i, "non-finite state (NaN or Inf)");
+    else if (std::abs(rho_[i] / p_.rho0 - 1.0) > density_band) consider(i, "density outside the band [0.7, 1.3] rho0");
+  }
+  if (!worst && static_cast<double>(lost_) > lost_fraction_limit * static_cast<double>(n_fluid_)) {
+    for (std::size_t i = 0; i < key_.size(); ++i)
+      if (lost_flag_[i]) consider(static_cast<std::uint32_t>(i), "bulk loss of particles (more than 1% left the domain)");
+  }
+  return worst;
+}
+
+template class Solver<2>;
+template class Solver<3>;
+
+}  // namespace sph

@@ -1,0 +1,153 @@
+// The weakly-compressible δ-SPH solver of the seed paper's §2, one code for 2D and 3D.
+// No MPI here: the solver works on the particles it is given (owned + halo) and exposes index
+// ranges; the comm layer fills halos and migrates particles.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/cell_list.hpp"
+#include "core/kernel.hpp"
+#include "io/case.hpp"
+
+namespace sph {
+
+// A fixed ghost wall particle (Marrone et al. 2011): it takes its values from the fluid at its
+// interpolation node, the mirror image of the ghost through the wall (through the edge or corner
+// for ghosts beyond two or three walls).
+template <int D>
+struct GhostNode {
+  std::array<double, D> node{};  // interpolation node position
+  std::uint8_t mirror = 0;       // bit a set: the ghost is mirrored across a wall normal to axis a
+  std::uint32_t node_cell = 0;   // lattice cell of the node
+};
+
+struct SolverParams {
+  double dx = 0;            // particle spacing
+  double h = 0;             // smoothing length
+  double rho0 = 1000;       // reference density
+  double c0 = 0;            // numerical sound speed
+  double volume = 0;        // initial particle volume dx^D; mass_i = rho_i(0) * volume
+  double alpha = 0.01;      // artificial viscosity
+  double delta = 0.1;       // δ-SPH coefficient
+  bool shifting = true;
+  bool no_slip = false;
+  KernelKind kernel = KernelKind::wendland_c2;
+  double cfl = 0.2;
+  std::optional<double> dt_fixed;
+  std::array<double, 3> gravity{0, -9.81, 0};
+};
+
+// Why a run was stopped as numerically unstable (exit code 3).
+struct Instability {
+  std::string reason;      // e.g. "density out of band [0.5, 1.5] rho0"
+  std::uint64_t particle;  // global id of the first offending fluid particle
+  std::array<double, 3> position{};
+};
+
+template <int D>
+class Solver {
+ public:
+  // Builds fluid particles (hydrostatic), ghost walls and their nodes, the lattice.
+  explicit Solver(const io::CaseConfig& cfg);
+
+  // Advances one predictor-corrector step (Monaghan 1989) and applies shifting. Returns the dt used.
+  double step();
+
+  // Stable time step for the current state: acoustic CFL, body force and viscous limits.
+  double stable_dt() const;
+  // The bound a fixed dt is checked against (at rest, before the run); sets `which` to its name.
+  double fixed_dt_bound(std::string* which) const;
+
+  // First unstable particle (NaN/Inf, density outside the band, too many lost), if any.
+  std::optional<Instability> check_stability() const;
+
+  // --- state access (sorted storage; fluid and ghost particles interleaved by cell) ---
+  const SolverParams& params() const { return p_; }
+  const Kernel<D>& kernel() const { return kernel_; }
+  const Lattice<D>& lattice() const { return cells_.lattice; }
+  const CellList<D>& cells() const { return cells_; }
+  double time() const { return t_; }
+  std::int64_t steps() const { return steps_; }
+  std::size_t n_fluid() const { return n_fluid_; }
+  std::size_t n_ghost() const { return n_ghost_; }
+  std::size_t size() const { return key_.size(); }
+  bool is_ghost(std::size_t i) const { return (key_[i] & ghost_bit) != 0; }
+  std::uint64_t gid(std::size_t i) const { return key_[i] & ~ghost_bit; }
+  const std::array<std::vector<double>, D>& x() const { return x_; }
+  const std::array<std::vector<double>, D>& u() const { return u_; }
+  const std::vector<double>& rho() const { return rho_; }
+  const std::vector<double>& pressure() const { return pres_; }
+  const std::vector<double>& mass() const { return mass_; }
+  const std::vector<std::uint32_t>& fluid_index() const { return fluid_idx_; }
+  const std::vector<std::uint32_t>& ghost_index() const { return ghost_idx_; }
+  const std::vector<double>& lambda() const { return lambda_; }
+  // The wall node of ghost particle i (sorted index).
+  const GhostNode<D>& ghost_node(std::size_t i) const { return ghosts_[static_cast<std::size_t>(ghost_ref_[i])]; }
+  std::uint64_t wall_reflections() const { return wall_reflections_; }
+  std::size_t lost() const { return lost_; }
+  const io::Box& tank() const { return tank_; }
+  bool open_top() const { return open_top_; }
+
+  // Exposed for unit tests: one evaluation of the rates at the current state.
+  void compute_rates(bool with_shifting);
+  const std::array<std::vector<double>, D>& acceleration() const { return acc_; }
+  const std::vector<double>& density_rate() const { return drho_; }
+  const std::array<std::vector<double>, D>& density_gradient() const { return grad_; }
+  const std::array<std::vector<double>, D>& shifting_gradient() const { return shift_; }
+  // Test hooks: overwrite fields of the current (sorted) state, then call refresh().
+  std::array<std::vector<double>, D>& mutable_u() { return u_; }
+  std::vector<double>& mutable_rho() { return rho_; }
+  void update_pressure();
+  // Interpolate the ghost values from the fluid (Marrone 2011 nodes; linear MLS, Shepard fallback).
+  void ghost_pass();
+  // Renormalised density gradient <∇ρ>^L, L_i and the free-surface indicator λ_i of every fluid particle.
+  void density_gradient_pass();
+
+  static constexpr std::uint64_t ghost_bit = std::uint64_t{1} << 62;
+
+ private:
+  void sort_particles();
+  template <bool Delta, bool Shift>
+  void force_pass();
+  template <class Fn>
+  void for_each_neighbour_range(std::uint32_t cell, Fn&& fn) const;
+  void keep_inside_walls();
+
+  SolverParams p_;
+  Kernel<D> kernel_;
+  CellList<D> cells_;
+  io::Box tank_;
+  bool open_top_ = false;
+  double skin_ = 0;
+  std::vector<std::int64_t> rows_;
+
+  // particle fields, sorted storage
+  std::array<std::vector<double>, D> x_, u_;
+  std::vector<double> rho_, pres_, mass_;
+  std::vector<std::uint64_t> key_;
+  std::vector<std::int32_t> ghost_ref_;  // index into ghosts_, -1 for fluid
+  std::vector<std::uint8_t> lost_flag_;
+
+  // per-stage work arrays (sorted storage)
+  std::array<std::vector<double>, D> x0_, u0_, acc_, grad_, normal_, shift_;
+  std::vector<double> rho0_, drho_, lambda_;
+  std::vector<std::uint8_t> near_surface_;  // a neighbour is a free-surface particle
+
+  std::vector<GhostNode<D>> ghosts_;  // by ghost gid
+  std::vector<std::uint32_t> fluid_idx_, ghost_idx_;
+
+  std::size_t n_fluid_ = 0, n_ghost_ = 0, lost_ = 0;
+  double t_ = 0;
+  std::int64_t steps_ = 0;
+  double max_acc_ = 0;
+  std::uint64_t wall_reflections_ = 0;
+};
+
+extern template class Solver<2>;
+extern template class Solver<3>;
+
+}  // namespace sph
