@@ -225,6 +225,30 @@ void Solver<D>::sort_particles() {
   lambda_.assign(n, 1.0);
   near_surface_.assign(n, 0);
   rows_ = cells_.lattice.row_offsets();
+
+  // Verlet list: candidates within support + skin of every fluid particle, in canonical order
+  // (stencil rows, then cell order by key). Both stages of the step filter it by the support.
+  const double rv = kernel_.support + skin_;
+  const double rv2 = rv * rv;
+  verlet_off_.resize(fluid_idx_.size() + 1);
+  verlet_j_.clear();
+  verlet_off_[0] = 0;
+  for (std::size_t k = 0; k < fluid_idx_.size(); ++k) {
+    const std::uint32_t i = fluid_idx_[k];
+    double xi[D];
+    for (int a = 0; a < D; ++a) xi[a] = x_[a][i];
+    for_each_neighbour_range(cells_.cell[i], [&](std::uint32_t b, std::uint32_t e) {
+      for (std::uint32_t j = b; j < e; ++j) {
+        double r2 = 0;
+        for (int a = 0; a < D; ++a) {
+          const double d = xi[a] - x_[a][j];
+          r2 += d * d;
+        }
+        if (r2 < rv2 && j != i) verlet_j_.push_back(j);
+      }
+    });
+    verlet_off_[k + 1] = static_cast<std::uint32_t>(verlet_j_.size());
+  }
 }
 
 template <int D>
@@ -316,34 +340,51 @@ void Solver<D>::density_gradient_pass() {
   std::array<const double*, D> X;
   for (int a = 0; a < D; ++a) X[a] = x_[a].data();
   const double* R = rho_.data();
-  const std::uint32_t* cell = cells_.cell.data();
-  for (const std::uint32_t i : fluid_idx_) {
+  // The neighbours found here (r < support, canonical order) and their distances are kept for
+  // the force pass of the same stage, which then scans no candidates and takes no square roots.
+  nbr_off_.resize(fluid_idx_.size() + 1);
+  nbr_j_.resize(verlet_j_.size());
+  nbr_r_.resize(verlet_j_.size());
+  std::uint32_t* NJ = nbr_j_.data();
+  double* NR = nbr_r_.data();
+  const std::uint32_t* VJ = verlet_j_.data();
+  const std::uint32_t* VO = verlet_off_.data();
+  std::uint32_t* NO = nbr_off_.data();
+  std::uint32_t count = 0;
+  NO[0] = 0;
+  const std::size_t nf = fluid_idx_.size();
+  for (std::size_t k = 0; k < nf; ++k) {
+    const std::uint32_t i = fluid_idx_[k];
     double B[D][D] = {};
     double G[D] = {}, Gam[D] = {};
     double xi[D];
     for (int a = 0; a < D; ++a) xi[a] = X[a][i];
     const double rho_i = R[i];
-    for_each_neighbour_range(cell[i], [&](std::uint32_t b, std::uint32_t e) {
-      for (std::uint32_t j = b; j < e; ++j) {
-        double r[D];
-        double r2 = 0;
-        for (int a = 0; a < D; ++a) {
-          r[a] = xi[a] - X[a][j];
-          r2 += r[a] * r[a];
-        }
-        if (r2 >= s2 || j == i) continue;
-        const double F = kernel_.grad_factor(std::sqrt(r2));
-        const double V = M[j] / R[j];
-        const double w = terms::renormalisation_weight(F, V);
-        const double fv = F * V;
-        const double drho = (R[j] - rho_i) * fv;
-        for (int a = 0; a < D; ++a) {
-          for (int c = a; c < D; ++c) B[a][c] += w * r[a] * r[c];
-          G[a] += drho * r[a];
-          Gam[a] += fv * r[a];
-        }
+    for (std::uint32_t n = VO[k]; n < VO[k + 1]; ++n) {
+      const std::uint32_t j = VJ[n];
+      double r[D];
+      double r2 = 0;
+      for (int a = 0; a < D; ++a) {
+        r[a] = xi[a] - X[a][j];
+        r2 += r[a] * r[a];
       }
-    });
+      if (r2 >= s2) continue;
+      const double rr = std::sqrt(r2);
+      NJ[count] = j;
+      NR[count] = rr;
+      ++count;
+      const double F = kernel_.grad_factor(rr);
+      const double V = M[j] / R[j];
+      const double w = terms::renormalisation_weight(F, V);
+      const double fv = F * V;
+      const double drho = (R[j] - rho_i) * fv;
+      for (int a = 0; a < D; ++a) {
+        for (int c = a; c < D; ++c) B[a][c] += w * r[a] * r[c];
+        G[a] += drho * r[a];
+        Gam[a] += fv * r[a];
+      }
+    }
+    NO[k + 1] = count;
     Mat Bm;
     for (int a = 0; a < D; ++a)
       for (int c = a; c < D; ++c) Bm(a, c) = Bm(c, a) = B[a][c];
@@ -371,7 +412,6 @@ void Solver<D>::density_gradient_pass() {
 template <int D>
 template <bool Delta, bool Shift>
 void Solver<D>::force_pass() {
-  const double s2 = kernel_.support * kernel_.support;
   const double* M = mass_.data();
   const double alpha_h_c = p_.alpha * p_.h * p_.c0;
   const double eps_h2 = visc_eps * p_.h * p_.h;
@@ -386,9 +426,11 @@ void Solver<D>::force_pass() {
   const double* R = rho_.data();
   const double* P = pres_.data();
   const double* Lam = lambda_.data();
-  const std::uint32_t* cell = cells_.cell.data();
   double max_acc = 0;
-  for (const std::uint32_t i : fluid_idx_) {
+  const std::uint32_t* NJ = nbr_j_.data();
+  const double* NR = nbr_r_.data();
+  for (std::size_t k = 0; k < fluid_idx_.size(); ++k) {
+    const std::uint32_t i = fluid_idx_[k];
     double ap[D] = {}, av[D] = {}, sh[D] = {};
     double div = 0, diff = 0;
     bool near = false;
@@ -399,40 +441,35 @@ void Solver<D>::force_pass() {
       gi[a] = Gr[a][i];
     }
     const double rho_i = R[i], p_i = P[i];
-    for_each_neighbour_range(cell[i], [&](std::uint32_t b, std::uint32_t e) {
-      for (std::uint32_t j = b; j < e; ++j) {
-        double r[D];
-        double r2 = 0;
-        for (int a = 0; a < D; ++a) {
-          r[a] = xi[a] - X[a][j];
-          r2 += r[a] * r[a];
-        }
-        if (r2 >= s2 || j == i) continue;
-        const double rr = std::sqrt(r2);
-        const double F = kernel_.grad_factor(rr);
-        const double V = M[j] / R[j];
-        double ur = 0;
-        for (int a = 0; a < D; ++a) ur += (ui[a] - U[a][j]) * r[a];
-        const double cp = terms::pressure(p_i, P[j], F, V);
-        const double cv = terms::viscosity(alpha_h_c, ur, r2, eps_h2, F, V);
-        div += terms::divergence(ur, F, V);
-        if constexpr (Delta) {
-          double gr = 0;
-          for (int a = 0; a < D; ++a) gr += (gi[a] + Gr[a][j]) * r[a];
-          diff += terms::density_diffusion(rho_i, R[j], gr, F, V);
-        }
-        double cs = 0;
-        if constexpr (Shift) {
-          cs = terms::shifting(kernel_.value(rr), inv_W_dx, F, V);
-          near = near || Lam[j] < surface_lambda;
-        }
-        for (int a = 0; a < D; ++a) {
-          ap[a] += cp * r[a];
-          av[a] += cv * r[a];
-          if constexpr (Shift) sh[a] += cs * r[a];
-        }
+    for (std::uint32_t n = nbr_off_[k]; n < nbr_off_[k + 1]; ++n) {
+      const std::uint32_t j = NJ[n];
+      const double rr = NR[n];
+      double r[D];
+      for (int a = 0; a < D; ++a) r[a] = xi[a] - X[a][j];
+      const double r2 = rr * rr;
+      const double F = kernel_.grad_factor(rr);
+      const double V = M[j] / R[j];
+      double ur = 0;
+      for (int a = 0; a < D; ++a) ur += (ui[a] - U[a][j]) * r[a];
+      const double cp = terms::pressure(p_i, P[j], F, V);
+      const double cv = terms::viscosity(alpha_h_c, ur, r2, eps_h2, F, V);
+      div += terms::divergence(ur, F, V);
+      if constexpr (Delta) {
+        double gr = 0;
+        for (int a = 0; a < D; ++a) gr += (gi[a] + Gr[a][j]) * r[a];
+        diff += terms::density_diffusion(rho_i, R[j], gr, F, V);
       }
-    });
+      double cs = 0;
+      if constexpr (Shift) {
+        cs = terms::shifting(kernel_.value(rr), inv_W_dx, F, V);
+        near = near || Lam[j] < surface_lambda;
+      }
+      for (int a = 0; a < D; ++a) {
+        ap[a] += cp * r[a];
+        av[a] += cv * r[a];
+        if constexpr (Shift) sh[a] += cs * r[a];
+      }
+    }
     double a2 = 0;
     for (int a = 0; a < D; ++a) {
       const double acc = ap[a] / rho_i + av[a] + p_.gravity[a];

@@ -135,7 +135,11 @@ class Solver {
   // per-stage work arrays (sorted storage)
   std::array<std::vector<double>, D> x0_, u0_, acc_, grad_, normal_, shift_;
   std::vector<double> rho0_, drho_, lambda_;
-  std::vector<std::uint8_t> near_surface_;  // a neighbour is a free-surface particle
+  std::vector<std::uint8_t> near_surface_;
+  // neighbours of fluid particle fluid_idx_[k]: nbr_j_/nbr_r_[nbr_off_[k] .. nbr_off_[k+1])
+  std::vector<std::uint32_t> nbr_off_, nbr_j_;
+  std::vector<std::uint32_t> verlet_off_, verlet_j_;  // per step, radius support + skin
+  std::vector<double> nbr_r_;  // a neighbour is a free-surface particle
 
   std::vector<GhostNode<D>> ghosts_;  // by ghost gid
   std::vector<std::uint32_t> fluid_idx_, ghost_idx_;

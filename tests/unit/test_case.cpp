@@ -100,7 +100,7 @@ TEST(CaseParse, MinimalCaseResolvesDefaults) {
   EXPECT_FALSE(cfg.dt_fixed.has_value());
   EXPECT_DOUBLE_EQ(cfg.cfl, 0.2);
   EXPECT_EQ(cfg.kernel, "wendland_c2");
-  EXPECT_DOUBLE_EQ(cfg.smoothing_ratio, 1.3);
+  EXPECT_DOUBLE_EQ(cfg.smoothing_ratio, 1.5);
   EXPECT_DOUBLE_EQ(cfg.alpha, 0.01);
   EXPECT_DOUBLE_EQ(cfg.delta_sph, 0.1);
   EXPECT_TRUE(cfg.shifting);
