@@ -106,7 +106,7 @@ GaugePartials gauge_partials(const Solver<D>& s, const std::vector<io::GaugeSpec
         for (std::uint32_t j = cl.start[c0]; j < cl.start[c0 + 3]; ++j) {
           double r2 = 0;
           for (int a = 0; a < D; ++a) r2 += (X[a][j] - g.position[a]) * (X[a][j] - g.position[a]);
-          if (r2 >= s2) continue;
+          if (r2 >= s2 || !s.owned(j)) continue;  // each particle counted by its owner only
           const double w = K.value(std::sqrt(r2)) * s.mass()[j] / rho[j];
           out.num[k].add(w * pr[j]);
           out.den[k].add(w);

@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <cstring>
 #include <exception>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -91,7 +92,22 @@ int main(int argc, char** argv) {
       MPI_Finalize();
       return sph::exit_bad_input;
     }
-    const sph::io::CaseConfig cfg = sph::io::load_case(a.case_file, a.sets);
+    // Every rank reads the case; if any rank fails to (a file only some ranks see), all stop.
+    std::optional<sph::io::CaseConfig> loaded;
+    std::optional<sph::io::CaseError> case_error;
+    try {
+      loaded = sph::io::load_case(a.case_file, a.sets);
+    } catch (const sph::io::CaseError& e) {
+      case_error = e;
+    }
+    int bad = case_error ? 1 : 0, any_bad = 0;
+    MPI_Allreduce(&bad, &any_bad, 1, MPI_INT, MPI_MAX, MPI_COMM_WORLD);
+    if (case_error) throw *case_error;
+    if (any_bad) {
+      MPI_Finalize();
+      return sph::exit_bad_input;
+    }
+    const sph::io::CaseConfig& cfg = *loaded;
     if (a.command == "check") {
       if (rank == 0) std::printf("%s: ok (%dD, spacing %g m)\n", a.case_file.c_str(), cfg.dimension, cfg.particle_spacing);
     } else {
@@ -109,6 +125,10 @@ int main(int argc, char** argv) {
   } catch (const std::exception& e) {
     std::fprintf(stderr, "sph-engine: rank %d: error: %s\n", rank, e.what());
     code = sph::exit_failed;
+    int size = 1;
+    MPI_Comm_size(MPI_COMM_WORLD, &size);
+    // An error on one rank: the others may be waiting in a collective, so stop them all.
+    if (size > 1) MPI_Abort(MPI_COMM_WORLD, sph::exit_failed);
   }
   MPI_Finalize();
   return code;

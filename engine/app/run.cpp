@@ -13,6 +13,7 @@
 #include <mpi.h>
 
 #include "app/gauges.hpp"
+#include "comm/exchange.hpp"
 #include "io/snapshot.hpp"
 #include "physics/solver.hpp"
 
@@ -50,6 +51,49 @@ std::string format_duration(double s) {
   return buf;
 }
 
+double thread_cpu_seconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+// Combine gauge partials of all ranks on rank 0: counts add, maxima take the max, ExactSums add
+// exactly, so the result does not depend on the decomposition.
+void reduce_partials(GaugePartials& gp, MPI_Comm comm) {
+  for (auto& h : gp.hist) {
+    std::vector<long> c(h.count.size());
+    std::vector<double> m(h.max_coord.size());
+    MPI_Allreduce(h.count.data(), c.data(), static_cast<int>(c.size()), MPI_LONG, MPI_SUM, comm);
+    MPI_Allreduce(h.max_coord.data(), m.data(), static_cast<int>(m.size()), MPI_DOUBLE, MPI_MAX, comm);
+    h.count = c;
+    h.max_coord = m;
+  }
+  int size = 1;
+  MPI_Comm_size(comm, &size);
+  for (auto* sums : {&gp.num, &gp.den}) {
+    std::vector<std::uint64_t> lo(sums->size());
+    std::vector<std::int64_t> hi(sums->size());
+    for (std::size_t k = 0; k < sums->size(); ++k) {
+      lo[k] = (*sums)[k].lo();
+      hi[k] = (*sums)[k].hi();
+    }
+    std::vector<std::uint64_t> all_lo(lo.size() * static_cast<std::size_t>(size));
+    std::vector<std::int64_t> all_hi(hi.size() * static_cast<std::size_t>(size));
+    MPI_Allgather(lo.data(), static_cast<int>(lo.size()), MPI_UINT64_T, all_lo.data(), static_cast<int>(lo.size()),
+                  MPI_UINT64_T, comm);
+    MPI_Allgather(hi.data(), static_cast<int>(hi.size()), MPI_INT64_T, all_hi.data(), static_cast<int>(hi.size()),
+                  MPI_INT64_T, comm);
+    for (std::size_t k = 0; k < sums->size(); ++k) {
+      ExactSum t;
+      for (int r = 0; r < size; ++r) {
+        const std::size_t at = static_cast<std::size_t>(r) * sums->size() + k;
+        t.add(ExactSum::from_words(all_lo[at], all_hi[at]));
+      }
+      (*sums)[k] = t;
+    }
+  }
+}
+
 long peak_rss_kib() {
   rusage ru{};
   getrusage(RUSAGE_SELF, &ru);
@@ -59,11 +103,50 @@ long peak_rss_kib() {
 template <int D>
 class Runner {
  public:
-  Runner(const io::CaseConfig& cfg, const RunOptions& opt) : cfg_(cfg), opt_(opt), solver_(cfg) {}
+  Runner(const io::CaseConfig& cfg, const RunOptions& opt) : cfg_(cfg), opt_(opt), solver_(cfg) {
+    MPI_Comm_rank(MPI_COMM_WORLD, &rank_);
+    MPI_Comm_size(MPI_COMM_WORLD, &ranks_);
+    std::array<double, D> lo{}, hi{};
+    for (int a = 0; a < D; ++a) {
+      lo[a] = solver_.lattice_lo(a);
+      hi[a] = solver_.lattice_hi(a);
+    }
+    std::array<int, D> grid{};
+    if (cfg.decomposition_grid.empty()) {
+      std::array<double, D> ext{};
+      for (int a = 0; a < D; ++a) ext[a] = hi[a] - lo[a];
+      grid = comm::auto_grid<D>(ranks_, ext);
+    } else {
+      int prod = 1;
+      for (int a = 0; a < D; ++a) prod *= (grid[a] = cfg.decomposition_grid[static_cast<std::size_t>(a)]);
+      if (prod != ranks_)
+        throw io::CaseError({{"/decomposition/grid", "a grid of " + std::to_string(prod) + " subdomains needs " +
+                                                         std::to_string(prod) + " ranks, the run has " +
+                                                         std::to_string(ranks_)}});
+    }
+    comm::Decomposition<D> dec;
+    try {
+      dec = comm::Decomposition<D>(grid, lo, hi, cfg.decomposition_bounds);
+    } catch (const std::invalid_argument& e) {
+      throw io::CaseError({io::CaseProblem{"/decomposition/bounds", e.what()}});
+    }
+    const double halo = solver_.halo_width();
+    if (ranks_ > 1 && dec.min_extent() < halo) {
+      std::ostringstream m;
+      m << "subdomains of the " << ranks_ << "-rank decomposition would be " << dec.min_extent()
+        << " m thin, below the halo width " << halo << " m; use fewer ranks or a coarser grid";
+      throw io::CaseError({{"/decomposition/grid", m.str()}});
+    }
+    if (ranks_ > 1) {
+      exchange_.emplace(MPI_COMM_WORLD, std::move(dec), halo);
+      solver_.attach(&*exchange_);
+    }
+  }
 
   int run() {
     const auto t_start = Clock::now();
-    std::filesystem::create_directories(opt_.out);
+    if (rank_ == 0) std::filesystem::create_directories(opt_.out);
+    MPI_Barrier(MPI_COMM_WORLD);
     if (cfg_.dt_fixed) {
       std::string which;
       const double bound = solver_.fixed_dt_bound(&which);
@@ -74,15 +157,18 @@ class Runner {
         throw io::CaseError({{"/time/dt", m.str()}});
       }
     }
-    write_json_atomic(opt_.out / "case.resolved.json", cfg_.resolved);
-    gauges_.open(opt_.out / "gauges.csv");
-    gauges_ << "t";
-    for (const auto& g : cfg_.gauges) gauges_ << ',' << g.name;
-    gauges_ << '\n';
-    std::vector<std::pair<std::string, int>> fields = {{"position", D}, {"velocity", D}, {"density", 1}, {"pressure", 1}};
-    xdmf_.emplace(opt_.out / "particles.xdmf", D, fields);
+    if (rank_ == 0) {
+      write_json_atomic(opt_.out / "case.resolved.json", cfg_.resolved);
+      gauges_.open(opt_.out / "gauges.csv");
+      gauges_ << std::setprecision(9) << "t";
+      for (const auto& g : cfg_.gauges) gauges_ << ',' << g.name;
+      gauges_ << '\n';
+      std::vector<std::pair<std::string, int>> fields = {{"position", D}, {"velocity", D}, {"density", 1}, {"pressure", 1}};
+      xdmf_.emplace(opt_.out / "particles.xdmf", D, fields);
+      telemetry_.open(opt_.out / "telemetry.ndjson");
+    }
 
-    const bool tty = !opt_.quiet && isatty(STDERR_FILENO);
+    const bool tty = rank_ == 0 && !opt_.quiet && isatty(STDERR_FILENO);
     const double t_end = cfg_.time_end;
     double next_gauge = 0, next_snap = 0;
     std::string status = "completed";
@@ -102,9 +188,14 @@ class Runner {
         while (next_snap <= t) next_snap += cfg_.snapshot_interval;
       }
       if (t >= t_end) break;
-      solver_.step();
-      if (auto ins = solver_.check_stability()) {
-        bad = ins;
+      const double c0 = exchange_ ? exchange_->comm_seconds() : 0.0;
+      const double w0 = MPI_Wtime(), cpu0 = thread_cpu_seconds();
+      const double dt = solver_.step();
+      const double comm_s = (exchange_ ? exchange_->comm_seconds() : 0.0) - c0;
+      const double wall_s = MPI_Wtime() - w0;
+      step_record(dt, wall_s - comm_s, thread_cpu_seconds() - cpu0, comm_s, wall_s);
+      bad = global_instability();
+      if (bad) {
         status = "unstable";
         break;
       }
@@ -124,26 +215,48 @@ class Runner {
     const double loop_s = seconds_since(t_loop);
     if (tty) std::fprintf(stderr, "\n");
     if (!bad && (cfg_.snapshot_interval == 0 || last_snap_time_ != solver_.time())) write_snapshot();
-    gauges_.flush();
+    if (rank_ == 0) {
+      gauges_.flush();
+      telemetry_.flush();
+    }
 
-    int ranks = 1;
-    MPI_Comm_size(MPI_COMM_WORLD, &ranks);
+    const int ranks = ranks_;
     const double steps = static_cast<double>(std::max<std::int64_t>(solver_.steps(), 1));
+    // Per-rank totals, gathered to rank 0.
+    const double mine[4] = {sph_total_, comm_total_, cpu_total_, static_cast<double>(solver_.fluid_index().size())};
+    std::vector<double> all(4 * static_cast<std::size_t>(ranks));
+    MPI_Gather(mine, 4, MPI_DOUBLE, all.data(), 4, MPI_DOUBLE, 0, MPI_COMM_WORLD);
+    long lost = static_cast<long>(solver_.lost()), lost_all = 0;
+    MPI_Reduce(&lost, &lost_all, 1, MPI_LONG, MPI_SUM, 0, MPI_COMM_WORLD);
+    unsigned long long refl = solver_.wall_reflections(), refl_all = 0;
+    MPI_Reduce(&refl, &refl_all, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, 0, MPI_COMM_WORLD);
+    const double loop_max = [&] {
+      double v = loop_s, m = 0;
+      MPI_Reduce(&v, &m, 1, MPI_DOUBLE, MPI_MAX, 0, MPI_COMM_WORLD);
+      return m;
+    }();
+    if (rank_ != 0) return bad ? exit_unstable : exit_ok;
+    io::json per_rank = io::json::array();
+    for (int r = 0; r < ranks; ++r) {
+      const double* v = &all[4 * static_cast<std::size_t>(r)];
+      per_rank.push_back({{"rank", r}, {"sph_time", v[0]}, {"comm_time", v[1]}, {"sph_cpu", v[2]}, {"n_fluid", v[3]}});
+    }
     io::json s;
+    s["per_rank"] = per_rank;
     s["status"] = status;
     s["steps"] = solver_.steps();
     s["sim_time"] = solver_.time();
     s["wall_time_s"] = seconds_since(t_start);
-    s["step_loop_time_s"] = loop_s;
+    s["step_loop_time_s"] = loop_max;
     s["ranks"] = ranks;
     s["threads_per_rank"] = 1;
     s["n_fluid"] = solver_.n_fluid();
     s["n_wall"] = solver_.n_ghost();
     s["n_interp"] = solver_.n_ghost();
-    s["core_us_per_particle_step"] = loop_s * ranks * 1e6 / (static_cast<double>(solver_.n_fluid()) * steps);
+    s["core_us_per_particle_step"] = loop_max * ranks * 1e6 / (static_cast<double>(solver_.n_fluid()) * steps);
     s["peak_rss_mib"] = static_cast<double>(peak_rss_kib()) / 1024.0;
-    s["wall_reflections"] = solver_.wall_reflections();
-    s["lost_particles"] = solver_.lost();
+    s["wall_reflections"] = refl_all;
+    s["lost_particles"] = lost_all;
     s["snapshots"] = snapshots_;
     if (bad) {
       std::ostringstream m;
@@ -161,12 +274,11 @@ class Runner {
 
  private:
   void write_gauges() {
-    if (cfg_.gauges.empty()) {
-      gauges_ << solver_.time() << '\n';
-      return;
-    }
-    const auto v = gauge_values(gauge_partials(solver_, cfg_.gauges), cfg_.gauges, solver_.params().dx);
-    gauges_ << std::setprecision(9) << solver_.time();
+    GaugePartials gp = gauge_partials(solver_, cfg_.gauges);
+    if (ranks_ > 1) reduce_partials(gp, MPI_COMM_WORLD);
+    if (rank_ != 0) return;
+    const auto v = gauge_values(gp, cfg_.gauges, solver_.params().dx);
+    gauges_ << solver_.time();
     for (const double x : v) gauges_ << ',' << x;
     gauges_ << '\n';
   }
@@ -178,7 +290,7 @@ class Runner {
     std::vector<double> pos, vel, rho, pres;
     ids.reserve(solver_.n_fluid());
     for (std::size_t i = 0; i < n; ++i) {
-      if (solver_.is_ghost(i)) continue;
+      if (solver_.is_ghost(i) || !solver_.owned(i)) continue;
       ids.push_back(solver_.gid(i));
       for (int a = 0; a < D; ++a) pos.push_back(solver_.x()[a][i]);
       for (int a = 0; a < D; ++a) vel.push_back(solver_.u()[a][i]);
@@ -189,14 +301,79 @@ class Runner {
     const std::string name = snapshot_name(snapshots_);
     io::write_snapshot(opt_.out / name, MPI_COMM_WORLD, h, ids,
                        {{"position", D, pos}, {"velocity", D, vel}, {"density", 1, rho}, {"pressure", 1, pres}});
-    xdmf_->add({name, solver_.time(), solver_.n_fluid()});
+    if (rank_ == 0) xdmf_->add({name, solver_.time(), solver_.n_fluid()});
     ++snapshots_;
     last_snap_time_ = solver_.time();
   }
 
+  // The first unstable particle over all ranks (lowest global id), the same on every rank.
+  std::optional<Instability> global_instability() {
+    auto ins = solver_.check_stability();
+    if (ranks_ == 1) return ins;
+    unsigned long long mine = ins ? ins->particle : ~0ull, first = 0;
+    MPI_Allreduce(&mine, &first, 1, MPI_UNSIGNED_LONG_LONG, MPI_MIN, MPI_COMM_WORLD);
+    if (first == ~0ull) return std::nullopt;
+    int holder = (ins && ins->particle == first) ? rank_ : ranks_, root = 0;
+    MPI_Allreduce(&holder, &root, 1, MPI_INT, MPI_MIN, MPI_COMM_WORLD);
+    char reason[160] = {};
+    double pos[3] = {0, 0, 0};
+    if (rank_ == root) {
+      std::snprintf(reason, sizeof reason, "%s", ins->reason.c_str());
+      for (int a = 0; a < 3; ++a) pos[a] = ins->position[a];
+    }
+    MPI_Bcast(reason, sizeof reason, MPI_CHAR, root, MPI_COMM_WORLD);
+    MPI_Bcast(pos, 3, MPI_DOUBLE, root, MPI_COMM_WORLD);
+    return Instability{reason, first, {pos[0], pos[1], pos[2]}};
+  }
+
+  // Per-step, per-rank telemetry record, gathered to rank 0 (telemetry.ndjson).
+  void step_record(double dt, double sph_s, double cpu_s, double comm_s, double wall_s) {
+    sph_total_ += sph_s;
+    cpu_total_ += cpu_s;
+    comm_total_ += comm_s;
+    if (solver_.steps() % cfg_.telemetry_interval != 0) return;
+    constexpr int nrec = 8 + 2 * D;
+    double rec[nrec];
+    rec[0] = sph_s;
+    rec[1] = cpu_s;
+    rec[2] = comm_s;
+    rec[3] = 0.0;  // lb_time: no balancer yet
+    rec[4] = static_cast<double>(solver_.fluid_index().size());
+    rec[5] = static_cast<double>(solver_.ghost_index().size());
+    rec[6] = rec[5];
+    rec[7] = exchange_ ? static_cast<double>(exchange_->halo_count()) : 0.0;
+    for (int a = 0; a < D; ++a) {
+      rec[8 + a] = exchange_ ? exchange_->decomposition().box(rank_).lo[a] : solver_.lattice_lo(a);
+      rec[8 + D + a] = exchange_ ? exchange_->decomposition().box(rank_).hi[a] : solver_.lattice_hi(a);
+    }
+    std::vector<double> all(rank_ == 0 ? static_cast<std::size_t>(nrec * ranks_) : 0);
+    MPI_Gather(rec, nrec, MPI_DOUBLE, all.data(), nrec, MPI_DOUBLE, 0, MPI_COMM_WORLD);
+    if (rank_ != 0) return;
+    std::ostringstream o;
+    o << std::setprecision(9) << "{\"step\":" << solver_.steps() << ",\"t\":" << solver_.time() << ",\"dt\":" << dt
+      << ",\"wall_time\":" << wall_s << ",\"ranks\":[";
+    for (int r = 0; r < ranks_; ++r) {
+      const double* v = &all[static_cast<std::size_t>(r * nrec)];
+      o << (r ? "," : "") << "{\"rank\":" << r << ",\"sph_time\":" << v[0] << ",\"sph_cpu\":" << v[1]
+        << ",\"comm_time\":" << v[2] << ",\"lb_time\":" << v[3] << ",\"n_fluid\":" << static_cast<long>(v[4])
+        << ",\"n_wall\":" << static_cast<long>(v[5]) << ",\"n_interp\":" << static_cast<long>(v[6])
+        << ",\"n_halo\":" << static_cast<long>(v[7]) << ",\"bounds\":{\"min\":[";
+      for (int a = 0; a < D; ++a) o << (a ? "," : "") << v[8 + a];
+      o << "],\"max\":[";
+      for (int a = 0; a < D; ++a) o << (a ? "," : "") << v[8 + D + a];
+      o << "]}}";
+    }
+    o << "]}\n";
+    telemetry_ << o.str();
+  }
+
   const io::CaseConfig& cfg_;
   const RunOptions& opt_;
+  int rank_ = 0, ranks_ = 1;
   Solver<D> solver_;
+  std::optional<comm::Exchange<D>> exchange_;
+  std::ofstream telemetry_;
+  double sph_total_ = 0, cpu_total_ = 0, comm_total_ = 0;
   std::ofstream gauges_;
   std::optional<io::XdmfSeries> xdmf_;
   int snapshots_ = 0;

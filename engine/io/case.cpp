@@ -623,7 +623,31 @@ void read_gauges(Reader& r, ObjectReader& root, const Geometry& g, CaseConfig& c
 }
 
 void read_decomposition(Reader& r, ObjectReader& root, const Geometry& g, CaseConfig& cfg) {
-  ObjectReader decomposition = root.object("decomposition", false, "an object {\"grid\"}");
+  ObjectReader decomposition = root.object("decomposition", false, "an object {\"grid\", \"bounds\"}");
+  // Optional interior subdomain boundaries per axis, {"x": [...], "y": [...]}: strictly
+  // increasing coordinates; K-1 of them along x for a K x M grid (checked against the grid by the
+  // engine, which knows the rank count for "auto").
+  const Field bounds = decomposition.optional("bounds");
+  if (bounds.value) {
+    ObjectReader b(r, bounds, nullptr, "an object {\"x\", \"y\"[, \"z\"]}");
+    const char* names[3] = {"x", "y", "z"};
+    const int dim = g.dimension.value_or(3);
+    for (int a = 0; a < dim; ++a) {
+      const Field axis = b.optional(names[a]);
+      if (!axis.value) continue;
+      if (!axis.value->is_array()) {
+        r.wrong_type(axis, "an array of increasing numbers");
+        continue;
+      }
+      std::vector<double> v;
+      for (std::size_t i = 0; i < axis.value->size(); ++i)
+        if (const auto x = r.number({&(*axis.value)[i], child_path(axis.path, i), true})) {
+          if (!v.empty() && *x <= v.back()) r.fail(child_path(axis.path, i), "expected boundaries in increasing order");
+          v.push_back(*x);
+        }
+      cfg.decomposition_bounds[static_cast<std::size_t>(a)] = v;
+    }
+  }
   const Field grid = decomposition.defaulted("grid", "auto");
   if (!grid.value || *grid.value == "auto") return;
   const std::string expected =

@@ -80,6 +80,8 @@ struct CaseConfig {
 
   // decomposition (MPI issue): empty = "auto"
   std::vector<int> decomposition_grid;
+  // decomposition.bounds: interior subdomain boundaries per axis (empty = uniform split)
+  std::array<std::vector<double>, 3> decomposition_bounds;
 
   // load_balance (load-balance issue)
   std::string lb_measure = "none";  // "particles" | "time" | "cpu_time" | "none"

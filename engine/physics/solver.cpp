@@ -1,6 +1,7 @@
 #include "physics/solver.hpp"
 
 #include <algorithm>
+#include <cstring>
 #include <cmath>
 #include <limits>
 #include <numeric>
@@ -162,9 +163,11 @@ Solver<D>::Solver(const io::CaseConfig& cfg) {
   }
   for (auto& g : ghosts_) g.node_cell = lat.cell_of(g.node.data());
 
+  wall_layers_ = layers;
   const std::size_t n = key_.size();
   pres_.assign(n, 0.0);
   lost_flag_.assign(n, 0);
+  owned_.assign(n, 1);
   update_pressure();
   sort_particles();
   ghost_pass();  // wall values of the initial state, for gauges and output at t = 0
@@ -197,12 +200,15 @@ void Solver<D>::sort_particles() {
   permute(ghost_ref_, ord, sg);
   std::vector<std::uint8_t> sl;
   permute(lost_flag_, ord, sl);
+  permute(owned_, ord, sl);
+  if (comm_) comm_->reordered(ord);
 
   const auto outside = static_cast<std::uint32_t>(cells_.lattice.cell_count());
   fluid_idx_.clear();
   ghost_idx_.clear();
   lost_ = 0;
   for (std::size_t i = 0; i < n; ++i) {
+    if (!owned_[i]) continue;  // halo copies: neighbours only, computed by their owners
     if (ghost_ref_[i] >= 0) {
       ghost_idx_.push_back(static_cast<std::uint32_t>(i));
     } else if (cells_.cell[i] == outside) {
@@ -487,7 +493,9 @@ void Solver<D>::force_pass() {
 template <int D>
 void Solver<D>::compute_rates(bool with_shifting) {
   ghost_pass();
+  refresh(group_ghost);
   density_gradient_pass();
+  refresh(group_gradient);
   const bool delta = p_.delta > 0;
   if (delta && with_shifting) force_pass<true, true>();
   else if (delta) force_pass<true, false>();
@@ -505,7 +513,8 @@ double Solver<D>::stable_dt() const {
   }
   double gmag = 0;
   for (int a = 0; a < D; ++a) gmag += p_.gravity[a] * p_.gravity[a];
-  const double amax = std::max(max_acc_, std::sqrt(gmag));
+  if (comm_) umax2 = comm_->max(umax2);
+  const double amax = std::max(comm_ ? comm_->max(max_acc_) : max_acc_, std::sqrt(gmag));
   const double h = p_.h;
   double dt = p_.cfl * h / (p_.c0 + std::sqrt(umax2));
   if (amax > 0) dt = std::min(dt, 0.25 * std::sqrt(h / amax));
@@ -561,6 +570,7 @@ void Solver<D>::keep_inside_walls() {
 
 template <int D>
 double Solver<D>::step() {
+  if (comm_) comm_->redistribute(*this);
   sort_particles();
   for (const std::uint32_t i : fluid_idx_) {
     for (int a = 0; a < D; ++a) {
@@ -587,6 +597,8 @@ double Solver<D>::step() {
     rho_[i] = rho0_[i] + 0.5 * dt * drho_[i];
     pres_[i] = terms::pressure_from_density(rho_[i], p_.rho0, c2);
   }
+  if (comm_) disp2 = comm_->max(disp2);
+  refresh(group_state);
   if (std::sqrt(disp2) > 0.5 * skin_)
     throw std::runtime_error("time step too large for the neighbour-list skin: a particle moved " +
                              std::to_string(std::sqrt(disp2)) + " m in half a step");
@@ -651,9 +663,120 @@ std::optional<Instability> Solver<D>::check_stability() const {
   }
   if (!worst && static_cast<double>(lost_) > lost_fraction_limit * static_cast<double>(n_fluid_)) {
     for (std::size_t i = 0; i < key_.size(); ++i)
-      if (lost_flag_[i]) consider(static_cast<std::uint32_t>(i), "bulk loss of particles (more than 1% left the domain)");
+      if (lost_flag_[i] && owned_[i]) consider(static_cast<std::uint32_t>(i), "bulk loss of particles (more than 1% left the domain)");
   }
   return worst;
+}
+
+template <int D>
+void Solver<D>::pack(int group, std::size_t i, double* out) const {
+  int k = 0;
+  switch (group) {
+    case group_state:
+      for (int a = 0; a < D; ++a) out[k++] = x_[a][i];
+      for (int a = 0; a < D; ++a) out[k++] = u_[a][i];
+      out[k++] = rho_[i];
+      out[k++] = pres_[i];
+      out[k++] = mass_[i];
+      break;
+    case group_ghost:
+      for (int a = 0; a < D; ++a) out[k++] = u_[a][i];
+      for (int a = 0; a < D; ++a) out[k++] = grad_[a][i];
+      out[k++] = rho_[i];
+      out[k++] = pres_[i];
+      out[k++] = mass_[i];
+      break;
+    case group_gradient:
+      for (int a = 0; a < D; ++a) out[k++] = grad_[a][i];
+      out[k++] = lambda_[i];
+      break;
+    default: {
+      pack(group_state, i, out);
+      k = group_size(group_state);
+      std::memcpy(&out[k++], &key_[i], sizeof(double));
+      out[k++] = ghost_ref_[i];
+      out[k++] = lost_flag_[i];
+    }
+  }
+}
+
+template <int D>
+void Solver<D>::unpack(int group, std::size_t i, const double* in) {
+  int k = 0;
+  switch (group) {
+    case group_state:
+      for (int a = 0; a < D; ++a) x_[a][i] = in[k++];
+      for (int a = 0; a < D; ++a) u_[a][i] = in[k++];
+      rho_[i] = in[k++];
+      pres_[i] = in[k++];
+      mass_[i] = in[k++];
+      break;
+    case group_ghost:
+      for (int a = 0; a < D; ++a) u_[a][i] = in[k++];
+      for (int a = 0; a < D; ++a) grad_[a][i] = in[k++];
+      rho_[i] = in[k++];
+      pres_[i] = in[k++];
+      mass_[i] = in[k++];
+      break;
+    case group_gradient:
+      for (int a = 0; a < D; ++a) grad_[a][i] = in[k++];
+      lambda_[i] = in[k++];
+      break;
+    default: {
+      unpack(group_state, i, in);
+      k = group_size(group_state);
+      std::memcpy(&key_[i], &in[k++], sizeof(double));
+      ghost_ref_[i] = static_cast<std::int32_t>(in[k++]);
+      lost_flag_[i] = static_cast<std::uint8_t>(in[k++]);
+    }
+  }
+}
+
+template <int D>
+void Solver<D>::rebuild(const std::vector<std::uint32_t>& keep, const std::vector<double>& arrivals,
+                        const std::vector<double>& halo) {
+  constexpr int rs = group_size(group_record);
+  const std::size_t n_arr = arrivals.size() / rs, n_halo = halo.size() / rs;
+  const std::size_t n = keep.size() + n_arr + n_halo;
+  // Gather the kept particles' records first, then lay out the new storage.
+  std::vector<double> kept(keep.size() * rs);
+  for (std::size_t k = 0; k < keep.size(); ++k) pack(group_record, keep[k], &kept[k * rs]);
+  for (int a = 0; a < D; ++a) {
+    x_[a].resize(n);
+    u_[a].resize(n);
+  }
+  rho_.resize(n);
+  pres_.resize(n);
+  mass_.resize(n);
+  key_.resize(n);
+  ghost_ref_.resize(n);
+  lost_flag_.resize(n);
+  owned_.assign(n, 1);
+  for (std::size_t k = 0; k < keep.size(); ++k) unpack(group_record, k, &kept[k * rs]);
+  for (std::size_t k = 0; k < n_arr; ++k) unpack(group_record, keep.size() + k, &arrivals[k * rs]);
+  for (std::size_t k = 0; k < n_halo; ++k) {
+    const std::size_t i = keep.size() + n_arr + k;
+    unpack(group_record, i, &halo[k * rs]);
+    owned_[i] = 0;
+  }
+  // Work arrays must exist for halo copies too (refresh writes gradients into them).
+  for (int a = 0; a < D; ++a) grad_[a].assign(n, 0.0);
+  lambda_.assign(n, 1.0);
+}
+
+template <int D>
+double Solver<D>::halo_width() const {
+  return 2.0 * wall_layers_ * p_.dx + kernel_.support + skin_;
+}
+
+template <int D>
+void Solver<D>::attach(Communicator<D>* comm) {
+  comm_ = comm;
+  if (!comm_) return;
+  comm_->redistribute(*this);
+  sort_particles();
+  ghost_pass();
+  refresh(group_ghost);
 }
 
 template class Solver<2>;

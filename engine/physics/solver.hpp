@@ -49,8 +49,49 @@ struct Instability {
 };
 
 template <int D>
+class Solver;
+
+// What the solver needs from the communication layer (implemented with MPI in comm/; the
+// single-rank run has none). The solver calls these at fixed points of the step; it never sees
+// ranks or messages.
+template <int D>
+class Communicator {
+ public:
+  virtual ~Communicator() = default;
+  // Migrate owned particles to the subdomains that now hold them and rebuild the halo copies.
+  virtual void redistribute(Solver<D>& s) = 0;
+  // The solver sorted its storage: order[k] is the old index of the particle now at k.
+  virtual void reordered(const std::vector<std::uint32_t>& order) = 0;
+  // Refresh the halo copies of one group of fields from their owners.
+  virtual void refresh(Solver<D>& s, int group) = 0;
+  // Global maximum (for dt and the skin check).
+  virtual double max(double v) = 0;
+};
+
+template <int D>
 class Solver {
  public:
+  // Field groups the halo refresh moves (see pack/unpack).
+  enum Group : int { group_state = 0, group_ghost = 1, group_gradient = 2, group_record = 3 };
+  static constexpr int group_size(int g) {
+    return g == group_state ? 2 * D + 3 : g == group_ghost ? 2 * D + 3 : g == group_gradient ? D + 1 : 2 * D + 6;
+  }
+  void pack(int group, std::size_t i, double* out) const;
+  void unpack(int group, std::size_t i, const double* in);
+  // Replace the storage by: the owned particles listed in `keep` (old indices), then the owned
+  // particles in `arrivals`, then the halo copies in `halo` (records of group_record).
+  void rebuild(const std::vector<std::uint32_t>& keep, const std::vector<double>& arrivals,
+               const std::vector<double>& halo);
+  bool owned(std::size_t i) const { return owned_[i] != 0; }
+  // Attach the communication layer: keeps the owned particles, builds halos, and recomputes the
+  // ghost values of the initial state.
+  void attach(Communicator<D>* comm);
+  // Halo width the comm layer must provide: the Verlet radius, and for a ghost the distance to
+  // its interpolation node plus the kernel support.
+  double halo_width() const;
+  double lattice_lo(int a) const { return cells_.lattice.origin[a] + cells_.lattice.cell; }
+  double lattice_hi(int a) const { return cells_.lattice.origin[a] + (cells_.lattice.dims[a] - 1) * cells_.lattice.cell; }
+
   // Builds fluid particles (hydrostatic), ghost walls and their nodes, the lattice.
   explicit Solver(const io::CaseConfig& cfg);
 
@@ -111,6 +152,9 @@ class Solver {
 
  private:
   void sort_particles();
+  void refresh(int group) {
+    if (comm_) comm_->refresh(*this, group);
+  }
   template <bool Delta, bool Shift>
   void force_pass();
   template <class Fn>
@@ -131,6 +175,9 @@ class Solver {
   std::vector<std::uint64_t> key_;
   std::vector<std::int32_t> ghost_ref_;  // index into ghosts_, -1 for fluid
   std::vector<std::uint8_t> lost_flag_;
+  std::vector<std::uint8_t> owned_;  // 0 for halo copies
+  Communicator<D>* comm_ = nullptr;
+  int wall_layers_ = 0;
 
   // per-stage work arrays (sorted storage)
   std::array<std::vector<double>, D> x0_, u0_, acc_, grad_, normal_, shift_;

@@ -1,0 +1,162 @@
+#include "comm/exchange.hpp"
+
+#include <sstream>
+#include <stdexcept>
+
+namespace sph::comm {
+
+template <int D>
+Exchange<D>::Exchange(MPI_Comm comm, Decomposition<D> decomposition, double halo_width)
+    : comm_(comm), dec_(std::move(decomposition)), halo_(halo_width) {
+  MPI_Comm_rank(comm_, &rank_);
+  box_ = dec_.box(rank_);
+  nbrs_ = dec_.neighbours(rank_, halo_);
+}
+
+template <int D>
+std::vector<std::vector<double>> Exchange<D>::exchange(const std::vector<std::vector<double>>& buf, int tag) {
+  const double t0 = MPI_Wtime();
+  const std::size_t nn = nbrs_.size();
+  std::vector<long long> send_n(nn), recv_n(nn);
+  std::vector<MPI_Request> req;
+  req.reserve(2 * nn);
+  for (std::size_t k = 0; k < nn; ++k) {
+    send_n[k] = static_cast<long long>(buf[k].size());
+    req.emplace_back();
+    MPI_Irecv(&recv_n[k], 1, MPI_LONG_LONG, nbrs_[k], tag, comm_, &req.back());
+  }
+  for (std::size_t k = 0; k < nn; ++k) {
+    req.emplace_back();
+    MPI_Isend(&send_n[k], 1, MPI_LONG_LONG, nbrs_[k], tag, comm_, &req.back());
+  }
+  MPI_Waitall(static_cast<int>(req.size()), req.data(), MPI_STATUSES_IGNORE);
+  req.clear();
+  std::vector<std::vector<double>> in(nn);
+  for (std::size_t k = 0; k < nn; ++k) {
+    in[k].resize(static_cast<std::size_t>(recv_n[k]));
+    req.emplace_back();
+    MPI_Irecv(in[k].data(), static_cast<int>(recv_n[k]), MPI_DOUBLE, nbrs_[k], tag + 1, comm_, &req.back());
+  }
+  for (std::size_t k = 0; k < nn; ++k) {
+    req.emplace_back();
+    MPI_Isend(buf[k].data(), static_cast<int>(send_n[k]), MPI_DOUBLE, nbrs_[k], tag + 1, comm_, &req.back());
+  }
+  MPI_Waitall(static_cast<int>(req.size()), req.data(), MPI_STATUSES_IGNORE);
+  comm_seconds_ += MPI_Wtime() - t0;
+  return in;
+}
+
+template <int D>
+void Exchange<D>::redistribute(Solver<D>& s) {
+  constexpr int rs = Solver<D>::group_size(Solver<D>::group_record);
+  const std::size_t nn = nbrs_.size();
+  // Migration: owned particles that left this subdomain go to the adjacent one that holds them.
+  std::vector<std::uint32_t> keep;
+  std::vector<std::vector<double>> out(nn);
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    if (!s.owned(i)) continue;  // old halo copies are dropped
+    double pos[D];
+    for (int a = 0; a < D; ++a) pos[a] = s.x()[a][i];
+    const int dest = dec_.owner(pos);
+    if (dest == rank_) {
+      keep.push_back(static_cast<std::uint32_t>(i));
+      continue;
+    }
+    // First call: every rank built the whole (identical) particle set and keeps its own share,
+    // so distributing the particles needs no communication at all.
+    if (initial_) continue;
+    std::size_t k = 0;
+    while (k < nn && nbrs_[k] != dest) ++k;
+    if (k == nn) {
+      std::ostringstream m;
+      m << "particle " << (s.is_ghost(i) ? "(wall) " : "") << s.gid(i) << " at (" << pos[0] << ", " << pos[1];
+      if (D == 3) m << ", " << pos[2];
+      m << ") jumped from subdomain " << rank_ << " past its neighbours into subdomain " << dest;
+      throw std::runtime_error(m.str());
+    }
+    const std::size_t at = out[k].size();
+    out[k].resize(at + rs);
+    s.pack(Solver<D>::group_record, i, &out[k][at]);
+  }
+  const auto arrived = exchange(out, 100);
+  std::vector<double> arrivals;
+  for (const auto& v : arrived) arrivals.insert(arrivals.end(), v.begin(), v.end());
+
+  // Halo: every owned particle within the halo width of an adjacent subdomain is copied there.
+  // Evaluate on the new owned set: kept particles, then arrivals, as rebuild() lays them out.
+  std::vector<double> owned_records((keep.size()) * rs);
+  for (std::size_t k = 0; k < keep.size(); ++k) s.pack(Solver<D>::group_record, keep[k], &owned_records[k * rs]);
+  owned_records.insert(owned_records.end(), arrivals.begin(), arrivals.end());
+  const std::size_t n_owned = owned_records.size() / rs;
+  std::vector<std::vector<double>> halo_out(nn);
+  send_.assign(nn, {});
+  for (std::size_t k = 0; k < nn; ++k) {
+    const SubdomainBox<D> b = dec_.box(nbrs_[k]);
+    for (std::size_t p = 0; p < n_owned; ++p) {
+      const double* rec = &owned_records[p * rs];  // record starts with the position
+      bool in = true;
+      for (int a = 0; a < D; ++a) in = in && rec[a] >= b.lo[a] - halo_ && rec[a] < b.hi[a] + halo_;
+      if (!in) continue;
+      send_[k].push_back(static_cast<std::uint32_t>(p));
+      halo_out[k].insert(halo_out[k].end(), rec, rec + rs);
+    }
+  }
+  const auto halo_in = exchange(halo_out, 200);
+  std::vector<double> halo;
+  recv_.assign(nn, {});
+  std::uint32_t next = static_cast<std::uint32_t>(n_owned);
+  for (std::size_t k = 0; k < nn; ++k) {
+    const std::size_t count = halo_in[k].size() / rs;
+    for (std::size_t c = 0; c < count; ++c) recv_[k].push_back(next++);
+    halo.insert(halo.end(), halo_in[k].begin(), halo_in[k].end());
+  }
+  s.rebuild(keep, arrivals, halo);
+  initial_ = false;
+}
+
+template <int D>
+void Exchange<D>::reordered(const std::vector<std::uint32_t>& order) {
+  std::vector<std::uint32_t> where(order.size());
+  for (std::size_t k = 0; k < order.size(); ++k) where[order[k]] = static_cast<std::uint32_t>(k);
+  for (auto* lists : {&send_, &recv_})
+    for (auto& l : *lists)
+      for (auto& i : l) i = where[i];
+}
+
+template <int D>
+void Exchange<D>::refresh(Solver<D>& s, int group) {
+  const int gs = Solver<D>::group_size(group);
+  const std::size_t nn = nbrs_.size();
+  std::vector<std::vector<double>> out(nn);
+  for (std::size_t k = 0; k < nn; ++k) {
+    out[k].resize(send_[k].size() * static_cast<std::size_t>(gs));
+    for (std::size_t p = 0; p < send_[k].size(); ++p) s.pack(group, send_[k][p], &out[k][p * gs]);
+  }
+  const auto in = exchange(out, 300 + 2 * group);
+  for (std::size_t k = 0; k < nn; ++k) {
+    if (in[k].size() != recv_[k].size() * static_cast<std::size_t>(gs))
+      throw std::runtime_error("halo refresh from rank " + std::to_string(nbrs_[k]) + " has the wrong size");
+    for (std::size_t p = 0; p < recv_[k].size(); ++p) s.unpack(group, recv_[k][p], &in[k][p * gs]);
+  }
+}
+
+template <int D>
+double Exchange<D>::max(double v) {
+  const double t0 = MPI_Wtime();
+  double r = v;
+  MPI_Allreduce(&v, &r, 1, MPI_DOUBLE, MPI_MAX, comm_);
+  comm_seconds_ += MPI_Wtime() - t0;
+  return r;
+}
+
+template <int D>
+std::size_t Exchange<D>::halo_count() const {
+  std::size_t n = 0;
+  for (const auto& l : recv_) n += l.size();
+  return n;
+}
+
+template class Exchange<2>;
+template class Exchange<3>;
+
+}  // namespace sph::comm

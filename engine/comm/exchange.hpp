@@ -1,0 +1,52 @@
+// The MPI communication layer: migration plan, halo plan and their refreshes, and the
+// reductions the run needs. Only ranks whose subdomains are adjacent exchange messages.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <mpi.h>
+
+#include "comm/decomposition.hpp"
+#include "physics/solver.hpp"
+
+namespace sph::comm {
+
+template <int D>
+class Exchange final : public Communicator<D> {
+ public:
+  Exchange(MPI_Comm comm, Decomposition<D> decomposition, double halo_width);
+
+  void redistribute(Solver<D>& s) override;
+  void reordered(const std::vector<std::uint32_t>& order) override;
+  void refresh(Solver<D>& s, int group) override;
+  double max(double v) override;
+
+  int rank() const { return rank_; }
+  const Decomposition<D>& decomposition() const { return dec_; }
+  const std::vector<int>& neighbours() const { return nbrs_; }
+  std::size_t halo_count() const;
+  double comm_seconds() const { return comm_seconds_; }
+
+ private:
+  // Sends buf[k] to nbrs_[k] and returns what each neighbour sent (any sizes).
+  std::vector<std::vector<double>> exchange(const std::vector<std::vector<double>>& buf, int tag);
+
+  MPI_Comm comm_;
+  int rank_ = 0;
+  Decomposition<D> dec_;
+  double halo_ = 0;
+  SubdomainBox<D> box_;
+  std::vector<int> nbrs_;
+  // Halo plan, in the solver's current storage order: send_[k] lists local particles copied to
+  // nbrs_[k]; recv_[k] lists where the copies from nbrs_[k] live, in the order they were sent.
+  std::vector<std::vector<std::uint32_t>> send_, recv_;
+  double comm_seconds_ = 0;
+  bool initial_ = true;
+};
+
+extern template class Exchange<2>;
+extern template class Exchange<3>;
+
+}  // namespace sph::comm
