@@ -130,15 +130,11 @@ class Runner {
     } catch (const std::invalid_argument& e) {
       throw io::CaseError({io::CaseProblem{"/decomposition/bounds", e.what()}});
     }
+    // Subdomains may be thinner than the halo width (a boundary along a wall): the neighbour
+    // sets then reach past the adjacent subdomain, so no particle a rank needs is ever missed.
     const double halo = solver_.halo_width();
-    if (ranks_ > 1 && dec.min_extent() < halo) {
-      std::ostringstream m;
-      m << "subdomains of the " << ranks_ << "-rank decomposition would be " << dec.min_extent()
-        << " m thin, below the halo width " << halo << " m; use fewer ranks or a coarser grid";
-      throw io::CaseError({{"/decomposition/grid", m.str()}});
-    }
     if (ranks_ > 1) {
-      exchange_.emplace(MPI_COMM_WORLD, std::move(dec), halo);
+      exchange_.emplace(MPI_COMM_WORLD, std::move(dec), halo, solver_.lattice().cell);
       solver_.attach(&*exchange_);
     }
   }
@@ -239,7 +235,7 @@ class Runner {
     io::json per_rank = io::json::array();
     for (int r = 0; r < ranks; ++r) {
       const double* v = &all[4 * static_cast<std::size_t>(r)];
-      per_rank.push_back({{"rank", r}, {"sph_time", v[0]}, {"comm_time", v[1]}, {"sph_cpu", v[2]}, {"n_fluid", v[3]}});
+      per_rank.push_back({{"rank", r}, {"sph_time", v[0]}, {"comm_time", v[1]}, {"sph_cpu", v[2]}, {"n_fluid", static_cast<long>(v[3])}});
     }
     io::json s;
     s["per_rank"] = per_rank;

@@ -1,16 +1,30 @@
 #include "comm/exchange.hpp"
 
+#include <cstdlib>
 #include <sstream>
 #include <stdexcept>
 
 namespace sph::comm {
 
 template <int D>
-Exchange<D>::Exchange(MPI_Comm comm, Decomposition<D> decomposition, double halo_width)
+Exchange<D>::Exchange(MPI_Comm comm, Decomposition<D> decomposition, double halo_width, double cell)
     : comm_(comm), dec_(std::move(decomposition)), halo_(halo_width) {
   MPI_Comm_rank(comm_, &rank_);
   box_ = dec_.box(rank_);
+  // Fault injection for the tests that prove the invariant tests can fail (never set in runs).
+  if (const char* f = std::getenv("SPH_TEST_FAULT")) fault_ = f;
+  if (fault_ == "thin_halo") halo_ -= cell;  // one lattice cell too thin
   nbrs_ = dec_.neighbours(rank_, halo_);
+  if (fault_ == "no_corner") {
+    // drop neighbours that touch only at a corner (differ in more than one grid coordinate)
+    const auto me = dec_.coords_of(rank_);
+    std::erase_if(nbrs_, [&](int r) {
+      const auto c = dec_.coords_of(r);
+      int differ = 0;
+      for (int a = 0; a < D; ++a) differ += c[a] != me[a];
+      return differ > 1;
+    });
+  }
 }
 
 template <int D>
@@ -67,12 +81,16 @@ void Exchange<D>::redistribute(Solver<D>& s) {
     if (initial_) continue;
     std::size_t k = 0;
     while (k < nn && nbrs_[k] != dest) ++k;
-    if (k == nn) {
+    if (k == nn || fault_ == "jump") {
       std::ostringstream m;
       m << "particle " << (s.is_ghost(i) ? "(wall) " : "") << s.gid(i) << " at (" << pos[0] << ", " << pos[1];
       if (D == 3) m << ", " << pos[2];
       m << ") jumped from subdomain " << rank_ << " past its neighbours into subdomain " << dest;
       throw std::runtime_error(m.str());
+    }
+    if (fault_ == "lose_migrant") {
+      fault_.clear();  // lose exactly one particle
+      continue;
     }
     const std::size_t at = out[k].size();
     out[k].resize(at + rs);

@@ -16,7 +16,8 @@ namespace sph::comm {
 template <int D>
 class Exchange final : public Communicator<D> {
  public:
-  Exchange(MPI_Comm comm, Decomposition<D> decomposition, double halo_width);
+  // cell: the lattice cell size (used only by the thin-halo fault injection).
+  Exchange(MPI_Comm comm, Decomposition<D> decomposition, double halo_width, double cell);
 
   void redistribute(Solver<D>& s) override;
   void reordered(const std::vector<std::uint32_t>& order) override;
@@ -44,6 +45,7 @@ class Exchange final : public Communicator<D> {
   std::vector<std::vector<std::uint32_t>> send_, recv_;
   double comm_seconds_ = 0;
   bool initial_ = true;
+  std::string fault_;  // SPH_TEST_FAULT: no_corner | thin_halo | lose_migrant | jump (tests only)
 };
 
 extern template class Exchange<2>;

@@ -766,7 +766,10 @@ void Solver<D>::rebuild(const std::vector<std::uint32_t>& keep, const std::vecto
 
 template <int D>
 double Solver<D>::halo_width() const {
-  return 2.0 * wall_layers_ * p_.dx + kernel_.support + skin_;
+  // A ghost at depth d has its node at 2d from it: with the subdomain edge inside the wall the
+  // node lies up to 2 (layers - 1/2) dx outside the box, and its MLS needs fluid within the
+  // support (plus the skin the fluid may move within a step). That also covers the Verlet radius.
+  return 2.0 * (wall_layers_ - 0.5) * p_.dx + kernel_.support + skin_;
 }
 
 template <int D>

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -158,9 +159,13 @@ TEST(Validation, StillWaterStaysHydrostatic) {
   EXPECT_NEAR(p_bottom / rho_g_h, 1.0, 0.01) << "bottom pressure " << p_bottom << " Pa";
   const double p_mid = mean_over(t, g.at("p_mid"), 2.0, 3.0);
   EXPECT_NEAR(p_mid / (0.5 * rho_g_h), 1.0, 0.03) << "mid-depth pressure " << p_mid << " Pa";
-  const double ke_early = mean_over(t, g.at("kinetic_energy"), 0.0, 1.0);
-  const double ke_late = mean_over(t, g.at("kinetic_energy"), 2.0, 3.0);
-  EXPECT_LT(ke_late, 0.5 * ke_early) << "kinetic energy does not decay";
+  // The lattice start is not the discrete equilibrium: particles settle within about a second,
+  // then the kinetic energy of that transient must decay.
+  const auto& ke = g.at("kinetic_energy");
+  const double ke_peak = *std::max_element(ke.begin(), ke.end());
+  const double ke_late = mean_over(t, ke, 2.0, 3.0);
+  EXPECT_LT(ke_late, 0.5 * ke_peak) << "kinetic energy does not decay";
+  EXPECT_LT(mean_over(t, ke, 2.5, 3.0), mean_over(t, ke, 2.0, 2.5)) << "kinetic energy still growing";
   // Kinetic energy relative to the potential energy scale rho g h^2 * width stays tiny.
   EXPECT_LT(ke_late / (rho_g_h * 0.5 * 1.0), 1e-4);
   const double surf = mean_over(t, g.at("surface"), 2.0, 3.0);

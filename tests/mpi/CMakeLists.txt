@@ -1,0 +1,52 @@
+# The invariant of the decomposition: any rank count and any decomposition give snapshots and
+# gauges bitwise identical to the 1-rank run. Label mpi; names end in _npN.
+set(SPH_IDENTITY ${CMAKE_CURRENT_SOURCE_DIR}/identity.sh)
+set(SPH_CASES ${PROJECT_SOURCE_DIR}/engine/cases)
+string(REPLACE ";" " " SPH_MPIRUN_STR "${SPH_MPIRUN}")
+
+# name dim np expect sets...
+function(sph_identity_test name dim np expect)
+  set(case ${SPH_CASES}/dam_break_${dim}.json)
+  set(ref ${CMAKE_CURRENT_BINARY_DIR}/ref_${dim})
+  add_test(NAME ${name}_np${np}
+           COMMAND ${SPH_IDENTITY} ${np} ${case} ${ref} ${CMAKE_CURRENT_BINARY_DIR}/${name}_np${np} ${SPH_SETS_${dim}} ${ARGN})
+  set_tests_properties(${name}_np${np} PROPERTIES LABELS mpi FIXTURES_REQUIRED ref_${dim} TIMEOUT 400
+    ENVIRONMENT "ENGINE=$<TARGET_FILE:sph-engine>;MPIRUN=${SPH_MPIRUN_STR};EXPECT=${expect}")
+endfunction()
+
+set(SPH_SETS_2d --set particle_spacing=0.04 --set time.end=0.3 --set output.snapshot_interval=0.1)
+set(SPH_SETS_3d --set particle_spacing=0.1 --set time.end=0.15 --set output.snapshot_interval=0.05)
+foreach(dim 2d 3d)
+  add_test(NAME mpi_reference_${dim}_np1
+           COMMAND $<TARGET_FILE:sph-engine> run ${SPH_CASES}/dam_break_${dim}.json --out ${CMAKE_CURRENT_BINARY_DIR}/ref_${dim} --quiet ${SPH_SETS_${dim}})
+  set_tests_properties(mpi_reference_${dim}_np1 PROPERTIES LABELS mpi FIXTURES_SETUP ref_${dim} TIMEOUT 300)
+endforeach()
+
+# 2D: boundary through the middle of the fluid column (x = 1), along the free surface (y = H),
+# through the tank's wall corner (x = 0 and y = 0), and automatic grids.
+sph_identity_test(mpi_identity_2d 2d 1 same)
+sph_identity_test(mpi_identity_2d_mid_fluid 2d 2 same --set decomposition.grid=[2,1] --set decomposition.bounds.x=[1.0])
+sph_identity_test(mpi_identity_2d_free_surface 2d 2 same --set decomposition.grid=[1,2] --set decomposition.bounds.y=[1.0])
+sph_identity_test(mpi_identity_2d_auto 2d 3 same)
+sph_identity_test(mpi_identity_2d_wall_corner 2d 4 same --set decomposition.grid=[2,2] --set decomposition.bounds.x=[0.0] --set decomposition.bounds.y=[0.0])
+sph_identity_test(mpi_identity_2d_auto 2d 6 same)
+# a boundary inside the floor wall: ghosts on one rank, their interpolation nodes on the other
+sph_identity_test(mpi_identity_2d_in_wall 2d 2 same --set decomposition.grid=[1,2] --set decomposition.bounds.y=[-0.05])
+# 3D
+sph_identity_test(mpi_identity_3d_auto 3d 2 same)
+sph_identity_test(mpi_identity_3d_auto 3d 3 same)
+sph_identity_test(mpi_identity_3d_mid_fluid 3d 4 same --set decomposition.grid=[2,1,2] --set decomposition.bounds.x=[1.0] --set decomposition.bounds.z=[0.5])
+sph_identity_test(mpi_identity_3d_auto 3d 6 same)
+
+# The tests above must be able to fail: each injected fault breaks the invariant.
+sph_identity_test(mpi_fault_missing_corner_neighbour 2d 4 differ --set decomposition.grid=[2,2] --set decomposition.bounds.x=[1.0] --set decomposition.bounds.y=[0.5])
+set_property(TEST mpi_fault_missing_corner_neighbour_np4 APPEND PROPERTY ENVIRONMENT SPH_TEST_FAULT=no_corner)
+sph_identity_test(mpi_fault_thin_halo 2d 2 differ --set decomposition.grid=[1,2] --set decomposition.bounds.y=[-0.05])
+set_property(TEST mpi_fault_thin_halo_np2 APPEND PROPERTY ENVIRONMENT SPH_TEST_FAULT=thin_halo)
+sph_identity_test(mpi_fault_lost_migrant 2d 2 differ --set decomposition.grid=[2,1] --set decomposition.bounds.x=[1.0])
+set_property(TEST mpi_fault_lost_migrant_np2 APPEND PROPERTY ENVIRONMENT SPH_TEST_FAULT=lose_migrant)
+
+# One rank failing stops the whole job with a message, never a hang.
+add_test(NAME mpi_one_rank_fails_np2
+         COMMAND bash -c "out=$(mktemp -d); ! timeout 120 ${SPH_MPIRUN_STR} -np 2 $<TARGET_FILE:sph-engine> run ${SPH_CASES}/dam_break_2d.json --out $out --quiet --set particle_spacing=0.04 --set time.end=0.2 --set decomposition.grid=[2,1] --set decomposition.bounds.x=[1.0] 2>$out/err; rc=$?; cat $out/err; grep -q 'jumped' $out/err")
+set_tests_properties(mpi_one_rank_fails_np2 PROPERTIES LABELS mpi TIMEOUT 150 ENVIRONMENT "SPH_TEST_FAULT=jump")
