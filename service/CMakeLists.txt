@@ -1,0 +1,29 @@
+# sph-service: the HTTP front door. Queue, launcher (mpirun sph-engine), SQLite store, telemetry
+# ingest, JSON API. It links sph::case for case validation and never the solver, MPI or HDF5.
+find_package(Threads REQUIRED)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+
+add_library(sph_service STATIC
+  api.cpp
+  client.cpp
+  config.cpp
+  ingest.cpp
+  launcher.cpp
+  queue.cpp
+  service.cpp
+  sha256.cpp
+  sqlite.cpp
+  store.cpp
+  util.cpp)
+add_library(sph::service ALIAS sph_service)
+target_include_directories(sph_service PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(sph_service
+  PUBLIC sph_case nlohmann_json::nlohmann_json SQLite::SQLite3 PkgConfig::HTTPLIB Threads::Threads
+  PRIVATE sph_warnings)
+target_compile_features(sph_service PUBLIC cxx_std_20)
+target_compile_options(sph_service PRIVATE -Wconversion)
+target_compile_definitions(sph_service PRIVATE SPH_SERVICE_VERSION="${PROJECT_VERSION}")
+
+add_executable(sph-service main.cpp)
+target_link_libraries(sph-service PRIVATE sph_service sph_warnings)
+target_compile_options(sph-service PRIVATE -Wconversion)

@@ -1,0 +1,684 @@
+#include "api.hpp"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <httplib.h>
+
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <regex>
+#include <sstream>
+
+#include "io/case.hpp"
+#include "sha256.hpp"
+#include "util.hpp"
+
+namespace sph::service {
+namespace {
+
+using httplib::Request;
+using httplib::Response;
+using HandlerResponse = httplib::Server::HandlerResponse;
+
+constexpr const char* k_problem_base = "https://sph-engine.invalid/problems/";
+
+void send_json(Response& res, int status, const json& body) {
+  res.status = status;
+  res.set_content(body.dump(), "application/json");
+}
+
+// RFC 7807 problem details; `errors` lists {path, message} pairs when there are several.
+void problem(Response& res, int status, const std::string& slug, const std::string& title,
+             const std::string& detail = "", json errors = nullptr) {
+  json p = {{"type", k_problem_base + slug}, {"title", title}, {"status", status}};
+  if (!detail.empty()) p["detail"] = detail;
+  if (!errors.is_null()) p["errors"] = std::move(errors);
+  res.status = status;
+  res.set_content(p.dump(), "application/problem+json");
+}
+
+std::optional<std::int64_t> parse_i64(const std::string& s) {
+  std::int64_t v = 0;
+  auto [p, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+  if (ec != std::errc() || p != s.data() + s.size()) return std::nullopt;
+  return v;
+}
+
+std::optional<double> parse_f64(const std::string& s) {
+  if (s.empty()) return std::nullopt;
+  std::size_t used = 0;
+  double v = 0;
+  try {
+    v = std::stod(s, &used);
+  } catch (...) {
+    return std::nullopt;
+  }
+  if (used != s.size() || !std::isfinite(v)) return std::nullopt;
+  return v;
+}
+
+// Reads an optional integer query parameter within [lo, hi]; sets a 400 answer when invalid.
+bool int_param(const Request& req, Response& res, const char* name, std::int64_t lo,
+               std::int64_t hi, std::optional<std::int64_t>& out) {
+  if (!req.has_param(name)) return true;
+  auto v = parse_i64(req.get_param_value(name));
+  if (!v || *v < lo || *v > hi) {
+    problem(res, 400, "invalid-parameter", "invalid query parameter",
+            std::string(name) + ": expected an integer in [" + std::to_string(lo) + ", " +
+                std::to_string(hi) + "]");
+    return false;
+  }
+  out = v;
+  return true;
+}
+
+bool num_param(const Request& req, Response& res, const char* name, std::optional<double>& out) {
+  if (!req.has_param(name)) return true;
+  auto v = parse_f64(req.get_param_value(name));
+  if (!v) {
+    problem(res, 400, "invalid-parameter", "invalid query parameter",
+            std::string(name) + ": expected a finite number (seconds of simulated time)");
+    return false;
+  }
+  out = v;
+  return true;
+}
+
+// bins/agg/from/to/from_step/to_step, shared by /heatmap and /steps.
+bool range_params(const Request& req, Response& res, RangeQuery& q, int default_bins) {
+  std::optional<std::int64_t> bins, from_step, to_step;
+  if (!int_param(req, res, "bins", 1, 10000, bins)) return false;
+  if (!int_param(req, res, "from_step", 0, INT64_MAX, from_step)) return false;
+  if (!int_param(req, res, "to_step", 0, INT64_MAX, to_step)) return false;
+  if (!num_param(req, res, "from", q.t_from) || !num_param(req, res, "to", q.t_to)) return false;
+  q.bins = static_cast<int>(bins.value_or(default_bins));
+  q.step_from = from_step;
+  q.step_to = to_step;
+  if (req.has_param("agg")) {
+    const auto a = req.get_param_value("agg");
+    if (a == "mean")
+      q.agg = Agg::mean;
+    else if (a == "max")
+      q.agg = Agg::max;
+    else {
+      problem(res, 400, "invalid-parameter", "invalid query parameter",
+              "agg: expected \"mean\" or \"max\"");
+      return false;
+    }
+  }
+  return true;
+}
+
+double progress_of(const CaseRecord& c) {
+  if (c.state == CaseState::completed) return 1.0;
+  if (!c.time_end || *c.time_end <= 0 || !c.last_t) return 0.0;
+  return std::clamp(*c.last_t / *c.time_end, 0.0, 1.0);
+}
+
+template <class T>
+json opt(const std::optional<T>& v) {
+  return v ? json(*v) : json(nullptr);
+}
+
+std::string case_path(std::int64_t id) { return "/api/v1/cases/" + std::to_string(id); }
+
+bool safe_artifact_name(const std::string& name) {
+  static const std::regex ok("^[A-Za-z0-9][A-Za-z0-9._-]{0,200}$");
+  return std::regex_match(name, ok) && name.find("..") == std::string::npos;
+}
+
+std::string artifact_kind(const std::string& name) {
+  auto ends = [&](const char* suffix) {
+    const std::string s = suffix;
+    return name.size() >= s.size() && name.compare(name.size() - s.size(), s.size(), s) == 0;
+  };
+  if (ends(".h5")) return "snapshot";
+  if (ends(".xdmf")) return "xdmf";
+  if (ends(".log")) return "log";
+  if (name == "case.json") return "case";
+  if (name == "summary.json") return "summary";
+  if (name == "telemetry.ndjson") return "telemetry";
+  if (name == "gauges.csv") return "gauges";
+  return "other";
+}
+
+std::string content_type_for(const std::string& name) {
+  const std::string kind = artifact_kind(name);
+  if (kind == "snapshot") return "application/x-hdf5";
+  if (kind == "xdmf") return "application/xml";
+  if (kind == "log") return "text/plain; charset=utf-8";
+  if (kind == "telemetry") return "application/x-ndjson";
+  if (kind == "gauges") return "text/csv";
+  if (name.size() > 5 && name.compare(name.size() - 5, 5, ".json") == 0) return "application/json";
+  return "application/octet-stream";
+}
+
+// JSON array of numbers, or nulls for values that are not finite.
+json number_array(const std::vector<double>& v) {
+  json a = json::array();
+  for (double x : v) a.push_back(std::isfinite(x) ? json(x) : json(nullptr));
+  return a;
+}
+
+// ---------------------------------------------------------------- POST /cases
+
+void submit_case(ApiContext& ctx, const Request& req, Response& res) {
+  json body;
+  try {
+    body = json::parse(req.body);
+  } catch (const json::parse_error& e) {
+    problem(res, 400, "malformed-json", "malformed JSON", e.what());
+    return;
+  }
+  json errors = json::array();
+  auto err = [&](const std::string& path, const std::string& msg) {
+    errors.push_back({{"path", path}, {"message", msg}});
+  };
+  if (!body.is_object()) {
+    problem(res, 400, "invalid-request", "invalid request", "expected a JSON object",
+            json::array({{{"path", ""}, {"message", "expected an object"}}}));
+    return;
+  }
+  std::string name;
+  int ranks = 1;
+  for (auto& [key, value] : body.items()) {
+    if (key == "name") {
+      if (!value.is_string())
+        err("/name", "expected a string");
+      else {
+        name = value.get<std::string>();
+        if (name.size() > 200) err("/name", "expected at most 200 characters");
+        if (std::any_of(name.begin(), name.end(),
+                        [](char ch) { return static_cast<unsigned char>(ch) < 0x20; }))
+          err("/name", "control characters are not allowed");
+      }
+    } else if (key == "ranks") {
+      if (!value.is_number_integer())
+        err("/ranks", "expected an integer >= 1");
+      else if (value.get<std::int64_t>() < 1)
+        err("/ranks", "expected an integer >= 1");
+      else if (value.get<std::int64_t>() > ctx.queue.config().max_ranks)
+        err("/ranks", "asks for " + value.dump() + " ranks; the rank budget is " +
+                          std::to_string(ctx.queue.config().max_ranks));
+      else
+        ranks = value.get<int>();
+    } else if (key == "case") {
+      if (!value.is_object()) err("/case", "expected a case object");
+    } else if (key == "overrides") {
+      if (!value.is_object()) {
+        err("/overrides", "expected an object of dotted keys, e.g. {\"time.end\": 2.0}");
+      } else {
+        static const std::regex dotted("^[A-Za-z_][A-Za-z0-9_]*(\\.[A-Za-z0-9_]+)*$");
+        for (auto& [ok, ov] : value.items())
+          if (!std::regex_match(ok, dotted))
+            err("/overrides/" + ok, "expected a dotted key such as \"time.end\"");
+      }
+    } else {
+      err("/" + key, "unknown key; expected name, case, ranks or overrides");
+    }
+  }
+  if (!body.contains("case")) err("/case", "required");
+  if (!errors.empty()) {
+    problem(res, 400, "invalid-request", "invalid request", "", errors);
+    return;
+  }
+
+  const std::string key = req.get_header_value("Idempotency-Key");
+  std::string hash;
+  if (req.has_header("Idempotency-Key")) {
+    const bool ok = !key.empty() && key.size() <= 255 &&
+                    std::all_of(key.begin(), key.end(), [](char ch) { return ch > 0x20 && ch < 0x7f; });
+    if (!ok) {
+      problem(res, 400, "invalid-idempotency-key", "invalid Idempotency-Key",
+              "expected 1 to 255 visible ASCII characters");
+      return;
+    }
+    hash = sha256_hex(body.dump());
+    if (auto prior = ctx.store.find_idempotent(key, hash)) {
+      if (prior->kind == CreateResult::Kind::key_conflict) {
+        problem(res, 422, "idempotency-key-reused", "Idempotency-Key reused",
+                "this key was first used with another request body");
+        return;
+      }
+      res.status = prior->status;
+      res.set_header("Idempotent-Replayed", "true");
+      res.set_header("Location", case_path(prior->id));
+      res.set_content(prior->body, "application/json");
+      return;
+    }
+  }
+
+  json doc = body["case"];
+  if (body.contains("overrides")) {
+    for (auto& [ok, ov] : body["overrides"].items()) {
+      try {
+        sph::io::apply_override(doc, ok + "=" + ov.dump());
+      } catch (const sph::io::CaseError& e) {
+        for (const auto& p : e.problems()) err("/overrides/" + ok, p.message);
+        if (e.problems().empty()) err("/overrides/" + ok, e.what());
+      } catch (const std::exception& e) {
+        err("/overrides/" + ok, e.what());
+      }
+    }
+  }
+  if (errors.empty())
+    for (const auto& p : sph::io::validate_case(doc)) err("/case" + p.path, p.message);
+  if (!errors.empty()) {
+    problem(res, 400, "invalid-case", "invalid case", "", errors);
+    return;
+  }
+
+  NewCase nc;
+  nc.name = name;
+  nc.ranks = ranks;
+  if (auto t = doc.find("time"); t != doc.end() && t->is_object())
+    if (auto e = t->find("end"); e != t->end() && e->is_number()) nc.time_end = e->get<double>();
+  nc.case_doc = std::move(doc);
+  nc.idempotency_key = key;
+  nc.body_hash = hash;
+  const auto result = ctx.store.create_case(
+      nc,
+      [&](std::int64_t id, const json& d) {
+        const auto dir = ctx.queue.case_dir(id);
+        std::filesystem::create_directories(dir);
+        write_file_atomic(dir / "case.json", d.dump(2) + "\n");
+      },
+      [&](std::int64_t id) {
+        return json{{"id", id}, {"state", "queued"}, {"href", case_path(id)}}.dump();
+      });
+  if (result.kind == CreateResult::Kind::key_conflict) {
+    problem(res, 422, "idempotency-key-reused", "Idempotency-Key reused",
+            "this key was first used with another request body");
+    return;
+  }
+  if (result.kind == CreateResult::Kind::replayed) res.set_header("Idempotent-Replayed", "true");
+  ctx.queue.wake();
+  res.status = result.status;
+  res.set_header("Location", case_path(result.id));
+  res.set_content(result.body, "application/json");
+}
+
+// ---------------------------------------------------------------- per-case reads
+
+std::optional<CaseRecord> find_case(ApiContext& ctx, const Request& req, Response& res) {
+  auto id = parse_i64(req.matches[1]);
+  std::optional<CaseRecord> c;
+  if (id) c = ctx.store.get_case(*id);
+  if (!c) problem(res, 404, "not-found", "no such case", "case " + std::string(req.matches[1]));
+  return c;
+}
+
+void get_heatmap(ApiContext& ctx, const Request& req, Response& res) {
+  auto c = find_case(ctx, req, res);
+  if (!c) return;
+  Metric metric = Metric::sph_time;
+  if (req.has_param("metric")) {
+    auto m = parse_metric(req.get_param_value("metric"));
+    if (!m) {
+      problem(res, 400, "invalid-parameter", "invalid query parameter",
+              "metric: expected sph_time, sph_cpu, comm_time, n_fluid or n_total");
+      return;
+    }
+    metric = *m;
+  }
+  RangeQuery q;
+  if (!range_params(req, res, q, 500)) return;
+  const Heatmap h = ctx.store.heatmap(c->id, metric, q);
+  json values = json::array();
+  const auto R = static_cast<std::size_t>(std::max(h.ranks, 0));
+  for (std::size_t j = 0; j < h.step.size(); ++j) {
+    json row = json::array();
+    for (std::size_t r = 0; r < R; ++r) {
+      const double v = h.values[j * R + r];
+      row.push_back(std::isfinite(v) ? json(v) : json(nullptr));
+    }
+    values.push_back(std::move(row));
+  }
+  send_json(res, 200,
+            {{"id", c->id},
+             {"metric", to_string(metric)},
+             {"agg", h.agg == Agg::max ? "max" : "mean"},
+             {"ranks", h.ranks},
+             {"bins", h.step.size()},
+             {"steps_in_range", h.steps_in_range},
+             {"state", to_string(c->state)},
+             {"step", h.step},
+             {"step_end", h.step_end},
+             {"count", h.count},
+             {"t", number_array(h.t)},
+             {"t_end", number_array(h.t_end)},
+             {"values", std::move(values)}});
+}
+
+void get_steps(ApiContext& ctx, const Request& req, Response& res) {
+  auto c = find_case(ctx, req, res);
+  if (!c) return;
+  RangeQuery q;
+  if (!range_params(req, res, q, 1000)) return;
+  const StepSeries s = ctx.store.step_series(c->id, q);
+  send_json(res, 200,
+            {{"id", c->id},
+             {"agg", q.agg == Agg::max ? "max" : "mean"},
+             {"bins", s.step.size()},
+             {"steps_in_range", s.steps_in_range},
+             {"state", to_string(c->state)},
+             {"step", s.step},
+             {"step_end", s.step_end},
+             {"count", s.count},
+             {"t", number_array(s.t)},
+             {"t_end", number_array(s.t_end)},
+             {"dt", number_array(s.dt)},
+             {"wall_time", number_array(s.wall_time)},
+             {"e_max", number_array(s.e_max)},
+             {"sph_time_max", number_array(s.sph_time_max)},
+             {"sph_time_mean", number_array(s.sph_time_mean)},
+             {"sph_cpu_max", number_array(s.sph_cpu_max)},
+             {"comm_time_max", number_array(s.comm_time_max)},
+             {"comm_time_mean", number_array(s.comm_time_mean)},
+             {"lb_time_max", number_array(s.lb_time_max)},
+             {"n_total", number_array(s.n_total)}});
+}
+
+void get_summary(ApiContext& ctx, const Request& req, Response& res) {
+  auto c = find_case(ctx, req, res);
+  if (!c) return;
+  const TelemetryTotals t = ctx.store.totals(c->id);
+  json per_rank = json::array();
+  for (const auto& r : t.per_rank)
+    per_rank.push_back({{"rank", r.rank},
+                        {"steps", r.steps},
+                        {"sph_time", r.sph_time},
+                        {"sph_cpu", r.sph_cpu},
+                        {"comm_time", r.comm_time},
+                        {"lb_time", r.lb_time},
+                        {"n_fluid", r.n_fluid_last},
+                        {"n_total", r.n_total_last}});
+  const double share = t.wall_time_s > 0 ? t.lb_time_max_sum / t.wall_time_s : 0.0;
+  json telemetry = {{"steps", t.steps},
+                    {"last_step", opt(t.last_step)},
+                    {"sim_time", opt(t.last_t)},
+                    {"wall_time_s", t.wall_time_s},
+                    {"critical_path_s", t.critical_path_s},
+                    {"sph_time_critical_s", t.sph_time_max_sum},
+                    {"load_balance",
+                     {{"e_max_mean", t.e_max_mean},
+                      {"e_max_max", t.e_max_max},
+                      {"check_time_share", share}}},
+                    {"per_rank", per_rank}};
+  const json engine = c->summary ? *c->summary : json(nullptr);
+  auto from_engine = [&](const char* key, const json& fallback) {
+    if (engine.is_object() && engine.contains(key)) return engine[key];
+    return fallback;
+  };
+  json lb = telemetry["load_balance"];
+  if (engine.is_object() && engine.contains("load_balance") && engine["load_balance"].is_object())
+    lb = engine["load_balance"];
+  json critical = t.critical_path_s;
+  if (lb.is_object() && lb.contains("critical_path_s")) critical = lb["critical_path_s"];
+  send_json(res, 200,
+            {{"id", c->id},
+             {"state", to_string(c->state)},
+             {"steps", from_engine("steps", t.steps)},
+             {"sim_time", from_engine("sim_time", opt(t.last_t))},
+             {"wall_time_s", from_engine("wall_time_s", t.wall_time_s)},
+             {"critical_path_s", critical},
+             {"load_balance", lb},
+             {"per_rank", from_engine("per_rank", per_rank)},
+             {"telemetry", telemetry},
+             {"engine", engine}});
+}
+
+void get_gauges(ApiContext& ctx, const Request& req, Response& res) {
+  auto c = find_case(ctx, req, res);
+  if (!c) return;
+  std::optional<std::int64_t> max_points;
+  if (!int_param(req, res, "max_points", 1, 1000000, max_points)) return;
+  json names = json::array(), t = json::array(), series = json::object();
+  std::ifstream in(ctx.queue.case_dir(c->id) / "gauges.csv");
+  std::vector<std::string> cols;
+  std::vector<std::vector<json>> rows;
+  std::string line;
+  if (in && std::getline(in, line)) {
+    std::stringstream hs(trim(line));
+    std::string col;
+    while (std::getline(hs, col, ',')) cols.push_back(trim(col));
+    while (std::getline(in, line)) {
+      if (trim(line).empty()) continue;
+      std::stringstream ls(line);
+      std::vector<json> vals;
+      std::string cell;
+      while (std::getline(ls, cell, ',')) {
+        auto v = parse_f64(trim(cell));
+        vals.push_back(v ? json(*v) : json(nullptr));
+      }
+      if (vals.size() == cols.size()) rows.push_back(std::move(vals));  // skip a torn last row
+    }
+  }
+  std::size_t stride = 1;
+  if (max_points && rows.size() > static_cast<std::size_t>(*max_points))
+    stride = (rows.size() + static_cast<std::size_t>(*max_points) - 1) /
+             static_cast<std::size_t>(*max_points);
+  for (std::size_t k = 1; k < cols.size(); ++k) {
+    names.push_back(cols[k]);
+    series[cols[k]] = json::array();
+  }
+  for (std::size_t i = 0; i < rows.size(); i += stride) {
+    t.push_back(rows[i][0]);
+    for (std::size_t k = 1; k < cols.size(); ++k) series[cols[k]].push_back(rows[i][k]);
+  }
+  send_json(res, 200, {{"id", c->id}, {"names", names}, {"t", t}, {"series", series}});
+}
+
+void list_artifacts(ApiContext& ctx, const Request& req, Response& res) {
+  auto c = find_case(ctx, req, res);
+  if (!c) return;
+  json items = json::array();
+  const auto dir = ctx.queue.case_dir(c->id);
+  std::vector<std::string> names;
+  std::error_code ec;
+  for (const auto& e : std::filesystem::directory_iterator(dir, ec)) {
+    const std::string name = e.path().filename().string();
+    if (!safe_artifact_name(name) || name.ends_with(".tmp")) continue;
+    names.push_back(name);
+  }
+  std::sort(names.begin(), names.end());
+  for (const auto& name : names) {
+    struct stat st {};
+    if (::lstat((dir / name).c_str(), &st) != 0 || !S_ISREG(st.st_mode)) continue;
+    items.push_back({{"name", name},
+                     {"size", static_cast<std::int64_t>(st.st_size)},
+                     {"kind", artifact_kind(name)},
+                     {"href", case_path(c->id) + "/artifacts/" + name}});
+  }
+  send_json(res, 200, {{"id", c->id}, {"items", items}});
+}
+
+void get_artifact(ApiContext& ctx, const Request& req, Response& res) {
+  auto c = find_case(ctx, req, res);
+  if (!c) return;
+  const std::string name = req.matches[2];
+  if (!safe_artifact_name(name)) {
+    problem(res, 400, "invalid-artifact-name", "invalid artifact name",
+            "artifact names are plain file names listed by /artifacts (no '/', no '..')");
+    return;
+  }
+  const auto dir = ctx.queue.case_dir(c->id);
+  const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (dfd < 0) {
+    problem(res, 404, "not-found", "no such artifact", name);
+    return;
+  }
+  // O_NOFOLLOW: a symbolic link is refused, never followed out of the case folder.
+  const int fd = ::openat(dfd, name.c_str(), O_RDONLY | O_NOFOLLOW | O_CLOEXEC | O_NONBLOCK);
+  const int open_errno = errno;
+  ::close(dfd);
+  struct stat st {};
+  if (fd < 0) {
+    if (open_errno == ELOOP)
+      problem(res, 403, "artifact-refused", "artifact refused", "links are not served");
+    else
+      problem(res, 404, "not-found", "no such artifact", name);
+    return;
+  }
+  if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+    ::close(fd);
+    problem(res, 403, "artifact-refused", "artifact refused", "only regular files are served");
+    return;
+  }
+  auto file = std::make_shared<int>(fd);
+  const auto size = static_cast<std::size_t>(st.st_size);
+  res.status = 200;
+  if (artifact_kind(name) == "snapshot" || content_type_for(name) == "application/octet-stream")
+    res.set_header("Content-Disposition", "attachment; filename=\"" + name + "\"");
+  res.set_content_provider(
+      size, content_type_for(name),
+      [file](std::size_t offset, std::size_t length, httplib::DataSink& sink) {
+        char buf[64 * 1024];
+        const std::size_t want = std::min(length, sizeof buf);
+        const ssize_t n = ::pread(*file, buf, want, static_cast<off_t>(offset));
+        if (n <= 0) return false;
+        return sink.write(buf, static_cast<std::size_t>(n));
+      },
+      [file](bool) { ::close(*file); });
+}
+
+}  // namespace
+
+json case_json(const CaseRecord& c, bool full) {
+  json j = {{"id", c.id},
+            {"name", c.name},
+            {"state", to_string(c.state)},
+            {"reason", c.reason},
+            {"exit_code", opt(c.exit_code)},
+            {"ranks", c.ranks},
+            {"progress", progress_of(c)},
+            {"sim_time", opt(c.last_t)},
+            {"time_end", opt(c.time_end)},
+            {"steps", c.steps},
+            {"last_step", opt(c.last_step)},
+            {"submitted_at", c.submitted_at},
+            {"started_at", opt(c.started_at)},
+            {"ended_at", opt(c.ended_at)},
+            {"cancel_requested", c.cancel_requested},
+            {"href", case_path(c.id)}};
+  if (full) {
+    j["pgid"] = opt(c.pgid);
+    j["telemetry"] = {{"steps", c.steps},
+                      {"rejected_lines", c.rejected_lines},
+                      {"first_error", c.ingest_error}};
+    j["summary"] = c.summary ? *c.summary : json(nullptr);
+    j["stderr_tail"] = c.stderr_tail;
+    const std::string base = case_path(c.id);
+    j["links"] = {{"heatmap", base + "/heatmap"},   {"steps", base + "/steps"},
+                  {"summary", base + "/summary"},   {"gauges", base + "/gauges"},
+                  {"artifacts", base + "/artifacts"}, {"cancel", base + "/cancel"}};
+  }
+  return j;
+}
+
+void register_api(httplib::Server& srv, ApiContext& ctx) {
+  srv.set_payload_max_length(ctx.config.max_body_bytes);
+
+  srv.set_pre_routing_handler([&ctx](const Request& req, Response& res) {
+    if (req.path.rfind("/api/v1/", 0) != 0 || req.path == "/api/v1/health")
+      return HandlerResponse::Unhandled;
+    const std::string auth = req.get_header_value("Authorization");
+    const bool bearer = auth.size() > 7 && strncasecmp(auth.c_str(), "Bearer ", 7) == 0;
+    if (bearer && constant_time_equal(ctx.token, trim(auth.substr(7))))
+      return HandlerResponse::Unhandled;
+    res.set_header("WWW-Authenticate", auth.empty()
+                                           ? "Bearer realm=\"sph-service\""
+                                           : "Bearer realm=\"sph-service\", error=\"invalid_token\"");
+    problem(res, 401, "unauthorized", "missing or wrong bearer token",
+            "send Authorization: Bearer <token> (the token file is printed at service start)");
+    return HandlerResponse::Handled;
+  });
+
+  srv.set_error_handler(httplib::Server::HandlerWithResponse([](const Request&, Response& res) {
+    if (!res.body.empty()) return HandlerResponse::Unhandled;  // our own problem answer
+    switch (res.status) {
+      case 404: problem(res, 404, "not-found", "not found"); break;
+      case 413:
+        problem(res, 413, "payload-too-large", "request body too large");
+        break;
+      case 400: problem(res, 400, "bad-request", "bad request"); break;
+      default: problem(res, res.status, "error", "HTTP error " + std::to_string(res.status)); break;
+    }
+    return HandlerResponse::Handled;
+  }));
+
+  srv.set_exception_handler([](const Request&, Response& res, std::exception_ptr ep) {
+    std::string what = "internal error";
+    try {
+      if (ep) std::rethrow_exception(ep);
+    } catch (const std::exception& e) {
+      what = e.what();
+    } catch (...) {
+    }
+    problem(res, 500, "internal-error", "internal error", what);
+  });
+
+  srv.Get("/api/v1/health", [](const Request&, Response& res) {
+    send_json(res, 200, {{"status", "ok"}, {"service", "sph-service"}, {"version", SPH_SERVICE_VERSION}});
+  });
+
+  srv.Post("/api/v1/cases", [&ctx](const Request& req, Response& res) { submit_case(ctx, req, res); });
+
+  srv.Get("/api/v1/cases", [&ctx](const Request& req, Response& res) {
+    std::optional<CaseState> state;
+    if (req.has_param("state")) {
+      state = parse_state(req.get_param_value("state"));
+      if (!state) {
+        problem(res, 400, "invalid-parameter", "invalid query parameter",
+                "state: expected queued, running, completed, failed, unstable, cancelled or "
+                "interrupted");
+        return;
+      }
+    }
+    std::optional<std::int64_t> limit, after;
+    if (!int_param(req, res, "limit", 1, 500, limit)) return;
+    if (!int_param(req, res, "after", 0, INT64_MAX, after)) return;
+    const int lim = static_cast<int>(limit.value_or(50));
+    const auto cases = ctx.store.list_cases(state, lim, after.value_or(0));
+    json items = json::array();
+    for (const auto& c : cases) items.push_back(case_json(c, false));
+    json next = nullptr;
+    if (static_cast<int>(cases.size()) == lim) next = cases.back().id;
+    send_json(res, 200, {{"items", items}, {"next_after", next}});
+  });
+
+  srv.Get(R"(/api/v1/cases/(\d+))", [&ctx](const Request& req, Response& res) {
+    if (auto c = find_case(ctx, req, res)) send_json(res, 200, case_json(*c, true));
+  });
+
+  srv.Post(R"(/api/v1/cases/(\d+)/cancel)", [&ctx](const Request& req, Response& res) {
+    auto c = find_case(ctx, req, res);
+    if (!c) return;
+    switch (ctx.queue.cancel(c->id)) {
+      case CancelOutcome::not_found: problem(res, 404, "not-found", "no such case"); return;
+      case CancelOutcome::already_finished:
+        problem(res, 409, "already-finished", "the case has already finished",
+                std::string("state: ") + to_string(c->state));
+        return;
+      case CancelOutcome::cancelled:
+      case CancelOutcome::cancelling: break;
+    }
+    const auto now = ctx.store.get_case(c->id).value_or(*c);
+    send_json(res, now.state == CaseState::cancelled ? 200 : 202, case_json(now, true));
+  });
+
+  srv.Get(R"(/api/v1/cases/(\d+)/heatmap)", [&ctx](const Request& req, Response& res) { get_heatmap(ctx, req, res); });
+  srv.Get(R"(/api/v1/cases/(\d+)/steps)", [&ctx](const Request& req, Response& res) { get_steps(ctx, req, res); });
+  srv.Get(R"(/api/v1/cases/(\d+)/summary)", [&ctx](const Request& req, Response& res) { get_summary(ctx, req, res); });
+  srv.Get(R"(/api/v1/cases/(\d+)/gauges)", [&ctx](const Request& req, Response& res) { get_gauges(ctx, req, res); });
+  srv.Get(R"(/api/v1/cases/(\d+)/artifacts)", [&ctx](const Request& req, Response& res) { list_artifacts(ctx, req, res); });
+  srv.Get(R"(/api/v1/cases/(\d+)/artifacts/(.+))", [&ctx](const Request& req, Response& res) { get_artifact(ctx, req, res); });
+}
+
+}  // namespace sph::service

@@ -1,0 +1,30 @@
+// The /api/v1 routes (described in schemas/openapi.json). Handlers only parse and answer; the
+// work is in Store (queries) and RunQueue (submit, cancel).
+#pragma once
+
+#include <string>
+
+#include "config.hpp"
+#include "queue.hpp"
+#include "store.hpp"
+
+namespace httplib {
+class Server;
+}
+
+namespace sph::service {
+
+struct ApiContext {
+  Store& store;
+  RunQueue& queue;
+  const ServiceConfig& config;
+  std::string token;  // bearer token every route but /api/v1/health requires
+};
+
+// Installs routes, the bearer-token check, problem+json error answers and the body limit.
+void register_api(httplib::Server& server, ApiContext& ctx);
+
+// The JSON form of a case (`full`: with summary and stderr tail, as GET /cases/{id}).
+nlohmann::json case_json(const CaseRecord& c, bool full);
+
+}  // namespace sph::service

@@ -1,0 +1,206 @@
+#include "client.hpp"
+
+#include <unistd.h>
+
+#include <httplib.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <thread>
+
+#include <nlohmann/json.hpp>
+
+#include "util.hpp"
+
+namespace sph::service {
+namespace {
+
+using json = nlohmann::json;
+
+const char* k_usage =
+    "usage: sph-service submit CASE.json [--url http://127.0.0.1:8080] [--token-file FILE | --data DIR]\n"
+    "                          [--ranks N] [--name NAME] [--set KEY=VALUE]... [--no-follow]\n"
+    "  Submits the case, follows its progress and prints the summary. The token is read from\n"
+    "  --token-file, else DIR/token (default ./sph-data/token).\n"
+    "  Exit code: 0 completed, 3 unstable, 2 refused (bad input), 1 otherwise.\n";
+
+struct Url {
+  std::string host = "127.0.0.1";
+  int port = 8080;
+};
+
+std::optional<Url> parse_url(std::string u) {
+  Url out;
+  if (u.rfind("http://", 0) == 0) u = u.substr(7);
+  else if (u.find("://") != std::string::npos) return std::nullopt;  // http only
+  if (const auto slash = u.find('/'); slash != std::string::npos) u = u.substr(0, slash);
+  const auto colon = u.rfind(':');
+  if (colon == std::string::npos) {
+    out.host = u;
+    out.port = 80;
+  } else {
+    out.host = u.substr(0, colon);
+    try {
+      out.port = std::stoi(u.substr(colon + 1));
+    } catch (...) {
+      return std::nullopt;
+    }
+  }
+  if (out.host.empty()) return std::nullopt;
+  return out;
+}
+
+void print_problem(const std::string& body) {
+  json p = json::parse(body, nullptr, false);
+  if (!p.is_object()) {
+    std::cerr << body << "\n";
+    return;
+  }
+  std::cerr << "sph-service: " << p.value("title", "error");
+  if (p.contains("detail")) std::cerr << ": " << p.value("detail", "");
+  std::cerr << "\n";
+  if (p.contains("errors"))
+    for (const auto& e : p["errors"])
+      std::cerr << "  " << e.value("path", "") << ": " << e.value("message", "") << "\n";
+}
+
+}  // namespace
+
+int submit_command(int argc, const char* const* argv) {
+  std::string case_file, url = "http://127.0.0.1:8080", token_file, data_dir = "sph-data", name;
+  int ranks = 1;
+  bool follow = true;
+  json overrides = json::object();
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto value = [&]() -> std::string {
+      if (i + 1 >= argc) throw std::invalid_argument(a + " needs a value");
+      return argv[++i];
+    };
+    try {
+      if (a == "--help" || a == "-h") {
+        std::cout << k_usage;
+        return 0;
+      } else if (a == "--url") url = value();
+      else if (a == "--token-file") token_file = value();
+      else if (a == "--data") data_dir = value();
+      else if (a == "--name") name = value();
+      else if (a == "--ranks") ranks = std::stoi(value());
+      else if (a == "--no-follow") follow = false;
+      else if (a == "--set") {
+        const std::string kv = value();
+        const auto eq = kv.find('=');
+        if (eq == std::string::npos || eq == 0) throw std::invalid_argument("--set expects KEY=VALUE");
+        // Like sph-engine --set: the value is JSON when it parses, else a string.
+        json v = json::parse(kv.substr(eq + 1), nullptr, false);
+        overrides[kv.substr(0, eq)] = v.is_discarded() ? json(kv.substr(eq + 1)) : v;
+      } else if (a.rfind("--", 0) == 0) throw std::invalid_argument("unknown option " + a);
+      else if (case_file.empty()) case_file = a;
+      else throw std::invalid_argument("unexpected argument " + a);
+    } catch (const std::exception& e) {
+      std::cerr << "sph-service submit: " << e.what() << "\n" << k_usage;
+      return 2;
+    }
+  }
+  if (case_file.empty()) {
+    std::cerr << k_usage;
+    return 2;
+  }
+  const auto target = parse_url(url);
+  if (!target) {
+    std::cerr << "sph-service submit: --url must be http://HOST:PORT\n";
+    return 2;
+  }
+  if (token_file.empty()) token_file = (std::filesystem::path(data_dir) / "token").string();
+  const auto token = read_file(token_file);
+  if (!token) {
+    std::cerr << "sph-service submit: cannot read the token file " << token_file << "\n";
+    return 2;
+  }
+  const auto text = read_file(case_file);
+  if (!text) {
+    std::cerr << "sph-service submit: cannot read " << case_file << "\n";
+    return 2;
+  }
+  json case_doc = json::parse(*text, nullptr, false);
+  if (case_doc.is_discarded()) {
+    std::cerr << "sph-service submit: " << case_file << " is not JSON\n";
+    return 2;
+  }
+  if (name.empty()) name = std::filesystem::path(case_file).stem().string();
+
+  httplib::Client c(target->host, target->port);
+  c.set_bearer_token_auth(trim(*token).c_str());
+  c.set_connection_timeout(5, 0);
+  c.set_read_timeout(60, 0);
+  json body = {{"name", name}, {"case", case_doc}, {"ranks", ranks}};
+  if (!overrides.empty()) body["overrides"] = overrides;
+  auto r = c.Post("/api/v1/cases", body.dump(), "application/json");
+  if (!r) {
+    std::cerr << "sph-service submit: no answer from " << url << " (is the service running?)\n";
+    return 1;
+  }
+  if (r->status != 201) {
+    print_problem(r->body);
+    return r->status == 400 ? 2 : 1;
+  }
+  const auto id = json::parse(r->body)["id"].get<std::int64_t>();
+  const std::string path = "/api/v1/cases/" + std::to_string(id);
+  std::cout << "sph-service: case " << id << " queued (" << ranks << " ranks): " << url << path
+            << std::endl;
+  if (!follow) return 0;
+
+  const bool tty = ::isatty(STDOUT_FILENO) != 0;
+  json last;
+  auto last_print = std::chrono::steady_clock::now() - std::chrono::hours(1);
+  for (;;) {
+    auto g = c.Get(path.c_str());
+    if (g && g->status == 200) {
+      last = json::parse(g->body, nullptr, false);
+      const std::string state = last.value("state", "?");
+      const bool done = state != "queued" && state != "running";
+      const auto now = std::chrono::steady_clock::now();
+      if (tty || done || now - last_print > std::chrono::seconds(5)) {
+        char line[200];
+        const double t = last["sim_time"].is_number() ? last["sim_time"].get<double>() : 0.0;
+        const double te = last["time_end"].is_number() ? last["time_end"].get<double>() : 0.0;
+        std::snprintf(line, sizeof line, "case %lld %-11s %5.1f%%  t = %.4g / %.4g s  steps %lld",
+                      static_cast<long long>(id), state.c_str(),
+                      100.0 * last.value("progress", 0.0), t, te,
+                      static_cast<long long>(last.value("steps", 0)));
+        std::cout << (tty ? "\r" : "") << line << (tty && !done ? "   " : "\n") << std::flush;
+        last_print = now;
+      }
+      if (done) break;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  }
+  const std::string state = last.value("state", "");
+  std::cout << "state: " << state << " (" << last.value("reason", "") << ")\n";
+  if (auto s = c.Get((path + "/summary").c_str()); s && s->status == 200) {
+    json sum = json::parse(s->body, nullptr, false);
+    auto num = [](const json& v) { return v.is_number() ? v.dump() : std::string("-"); };
+    std::cout << "steps " << num(sum["steps"]) << ", sim time " << num(sum["sim_time"])
+              << " s, wall time " << num(sum["wall_time_s"]) << " s, critical path "
+              << num(sum["critical_path_s"]) << " s\n";
+    if (sum["engine"].is_object() && sum["engine"].contains("core_us_per_particle_step"))
+      std::cout << "core-us per particle-step " << num(sum["engine"]["core_us_per_particle_step"])
+                << "\n";
+  }
+  if (state != "completed" && last.contains("stderr_tail"))
+    std::cerr << last["stderr_tail"].get<std::string>() << "\n";
+  std::cout << "case: " << url << path << "  (summary: " << url << path << "/summary, files: "
+            << url << path << "/artifacts)\n";
+  if (state == "completed") return 0;
+  if (state == "unstable") return 3;
+  if (state == "failed" && last.value("exit_code", json()).is_number() && last["exit_code"] == 2) return 2;
+  return 1;
+}
+
+}  // namespace sph::service

@@ -1,0 +1,215 @@
+#include "config.hpp"
+
+#include <unistd.h>
+
+#include <fstream>
+#include <functional>
+#include <map>
+#include <sstream>
+#include <stdexcept>
+#include <thread>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "launcher.hpp"
+
+namespace sph::service {
+namespace {
+
+using json = nlohmann::json;
+
+void set_listen(ServiceConfig& c, const std::string& v) {
+  // HOST:PORT, [IPv6]:PORT, :PORT or PORT
+  std::string host = c.host, port = v;
+  if (!v.empty() && v.front() == '[') {
+    const auto close = v.find(']');
+    if (close == std::string::npos || close + 1 >= v.size() || v[close + 1] != ':')
+      throw std::invalid_argument("--listen: expected [ADDRESS]:PORT, got '" + v + "'");
+    host = v.substr(1, close - 1);
+    port = v.substr(close + 2);
+  } else if (const auto colon = v.rfind(':'); colon != std::string::npos) {
+    if (colon > 0) host = v.substr(0, colon);
+    port = v.substr(colon + 1);
+  }
+  std::size_t used = 0;
+  int p = -1;
+  try {
+    p = std::stoi(port, &used);
+  } catch (...) {
+  }
+  if (used != port.size() || p < 0 || p > 65535 || host.empty())
+    throw std::invalid_argument("--listen: expected HOST:PORT with PORT in [0, 65535], got '" +
+                                v + "'");
+  c.host = host;
+  c.port = p;
+}
+
+int to_int(const std::string& flag, const std::string& v, int lo, int hi) {
+  std::size_t used = 0;
+  long long x = 0;
+  try {
+    x = std::stoll(v, &used);
+  } catch (...) {
+    used = 0;
+  }
+  if (used == 0 || used != v.size() || x < lo || x > hi)
+    throw std::invalid_argument(flag + ": expected an integer in [" + std::to_string(lo) + ", " +
+                                std::to_string(hi) + "], got '" + v + "'");
+  return static_cast<int>(x);
+}
+
+double to_seconds(const std::string& flag, const std::string& v, double lo, double hi) {
+  std::size_t used = 0;
+  double x = 0;
+  try {
+    x = std::stod(v, &used);
+  } catch (...) {
+    used = 0;
+  }
+  if (used == 0 || used != v.size() || !(x >= lo && x <= hi))
+    throw std::invalid_argument(flag + ": expected seconds in [" + std::to_string(lo) + ", " +
+                                std::to_string(hi) + "], got '" + v + "'");
+  return x;
+}
+
+using Setter = std::function<void(ServiceConfig&, const std::string&)>;
+
+const std::map<std::string, Setter>& setters() {
+  static const std::map<std::string, Setter> s = {
+      {"listen", [](ServiceConfig& c, const std::string& v) { set_listen(c, v); }},
+      {"data", [](ServiceConfig& c, const std::string& v) { c.data_dir = v; }},
+      {"max-ranks",
+       [](ServiceConfig& c, const std::string& v) { c.max_ranks = to_int("--max-ranks", v, 1, 100000); }},
+      {"engine", [](ServiceConfig& c, const std::string& v) { c.engine = v; }},
+      {"mpirun", [](ServiceConfig& c, const std::string& v) { c.mpirun = v; }},
+      {"token-file", [](ServiceConfig& c, const std::string& v) { c.token_file = v; }},
+      {"kill-grace",
+       [](ServiceConfig& c, const std::string& v) { c.kill_grace_s = to_seconds("--kill-grace", v, 0, 3600); }},
+      {"poll-interval",
+       [](ServiceConfig& c, const std::string& v) {
+         c.poll_interval_s = to_seconds("--poll-interval", v, 0.001, 60);
+       }},
+      {"max-body",
+       [](ServiceConfig& c, const std::string& v) {
+         c.max_body_bytes = static_cast<std::size_t>(to_int("--max-body", v, 1024, 1 << 30));
+       }},
+      {"http-threads",
+       [](ServiceConfig& c, const std::string& v) { c.http_threads = to_int("--http-threads", v, 1, 256); }},
+  };
+  return s;
+}
+
+// Config file keys use underscores: {"listen": "127.0.0.1:8080", "data": "/var/lib/sph",
+// "max_ranks": 8, "engine": ..., "mpirun": ..., "token_file": ..., "kill_grace": 5, ...}.
+// Relative paths are taken relative to the file's folder.
+void apply_config_file(ServiceConfig& c, const std::filesystem::path& file) {
+  std::ifstream in(file);
+  if (!in) throw std::invalid_argument("--config: cannot read " + file.string());
+  json j = json::parse(in, nullptr, false);
+  if (j.is_discarded() || !j.is_object())
+    throw std::invalid_argument("--config: " + file.string() + " is not a JSON object");
+  const auto base = std::filesystem::absolute(file).parent_path();
+  for (auto& [key, value] : j.items()) {
+    std::string flag = key;
+    for (char& ch : flag)
+      if (ch == '_') ch = '-';
+    auto it = setters().find(flag);
+    if (it == setters().end() || flag == "config")
+      throw std::invalid_argument("--config: unknown key '" + key + "' in " + file.string());
+    std::string v;
+    if (value.is_string())
+      v = value.get<std::string>();
+    else if (value.is_number())
+      v = value.dump();
+    else
+      throw std::invalid_argument("--config: '" + key + "' must be a string or a number");
+    const bool is_path = flag == "data" || flag == "engine" || flag == "mpirun" || flag == "token-file";
+    if (is_path && !v.empty() && std::filesystem::path(v).is_relative() &&
+        (flag != "mpirun" || v.find('/') != std::string::npos))
+      v = (base / v).string();
+    it->second(c, v);
+  }
+}
+
+}  // namespace
+
+std::string usage() {
+  return R"(usage: sph-service [options]
+  --listen HOST:PORT   address to serve on (default 127.0.0.1:8080; port 0 = any free port)
+  --data DIR           SQLite database and one folder per case (default ./sph-data)
+  --max-ranks N        MPI ranks shared by running cases (default: number of cores)
+  --engine PATH        sph-engine binary (default: next to sph-service)
+  --mpirun PATH        mpirun binary (default: mpirun on PATH)
+  --token-file FILE    bearer token (default: DIR/token, generated with mode 0600)
+  --kill-grace S       seconds between TERM and KILL on cancel (default 5)
+  --poll-interval S    telemetry polling period (default 0.1)
+  --max-body BYTES     largest accepted request body (default 8388608)
+  --http-threads N     HTTP worker threads (default 16)
+  --config FILE        JSON object with the same keys (max_ranks, token_file, ...);
+                       flags on the command line win
+  --help, --version
+   or: sph-service submit CASE.json [--url URL] [--ranks N] [--set KEY=VALUE]...  (a client;
+       see sph-service submit --help)
+)";
+}
+
+CommandLine parse_command_line(int argc, const char* const* argv) {
+  CommandLine out;
+  std::vector<std::pair<std::string, std::string>> flags;
+  std::optional<std::string> config_file;
+  try {
+    for (int i = 1; i < argc; ++i) {
+      std::string a = argv[i];
+      if (a == "--help" || a == "-h") {
+        out.message = usage();
+        return out;
+      }
+      if (a == "--version") {
+        out.message = std::string("sph-service ") + SPH_SERVICE_VERSION + "\n";
+        return out;
+      }
+      if (a.rfind("--", 0) != 0) throw std::invalid_argument("unexpected argument '" + a + "'");
+      std::string name = a.substr(2), value;
+      if (const auto eq = name.find('='); eq != std::string::npos) {
+        value = name.substr(eq + 1);
+        name = name.substr(0, eq);
+      } else {
+        if (i + 1 >= argc) throw std::invalid_argument("--" + name + " needs a value");
+        value = argv[++i];
+      }
+      if (name == "config") {
+        config_file = value;
+        continue;
+      }
+      if (!setters().count(name)) throw std::invalid_argument("unknown option --" + name);
+      flags.emplace_back(name, value);
+    }
+    ServiceConfig cfg;
+    if (config_file) apply_config_file(cfg, *config_file);
+    for (auto& [name, value] : flags) setters().at(name)(cfg, value);
+    out.config = cfg;
+  } catch (const std::exception& e) {
+    out.message = std::string("sph-service: ") + e.what() + "\n" + usage();
+    out.exit_code = 2;
+  }
+  return out;
+}
+
+void resolve_defaults(ServiceConfig& cfg, const std::filesystem::path& self) {
+  if (cfg.max_ranks <= 0) {
+    const long n = ::sysconf(_SC_NPROCESSORS_ONLN);
+    cfg.max_ranks = n > 0 ? static_cast<int>(n) : 1;
+  }
+  if (cfg.engine.empty()) cfg.engine = self.parent_path() / "sph-engine";
+  cfg.engine = std::filesystem::absolute(cfg.engine);
+  if (::access(cfg.engine.c_str(), X_OK) != 0)
+    throw std::runtime_error("engine not executable: " + cfg.engine.string() + " (use --engine)");
+  const std::string mpirun = cfg.mpirun.empty() ? "mpirun" : cfg.mpirun.string();
+  auto found = find_on_path(mpirun);
+  if (!found) throw std::runtime_error("mpirun not found: " + mpirun + " (use --mpirun)");
+  cfg.mpirun = *found;
+  cfg.data_dir = std::filesystem::absolute(cfg.data_dir);
+}
+
+}  // namespace sph::service

@@ -1,0 +1,56 @@
+// Telemetry ingest: tail the engine's telemetry.ndjson and turn complete lines into samples.
+//
+// The engine appends one JSON object per step; the last line may be half written, so only
+// lines ending in '\n' are taken and the rest is kept for the next read.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <string_view>
+#include <variant>
+#include <vector>
+
+#include "store.hpp"
+
+namespace sph::service {
+
+class TelemetryTail {
+ public:
+  explicit TelemetryTail(std::filesystem::path file) : file_(std::move(file)) {}
+
+  // Complete lines appended since the last call (without their '\n'), reading at most about
+  // `max_bytes`. A missing file yields nothing (the engine may not have created it yet).
+  std::vector<std::string> read_lines(std::size_t max_bytes = 8u << 20);
+  std::uint64_t offset() const { return offset_; }
+  // Bytes after the last '\n' (a line still being written, or a torn last line).
+  std::size_t pending_bytes() const { return partial_.size(); }
+
+ private:
+  std::filesystem::path file_;
+  std::uint64_t offset_ = 0;
+  std::string partial_;
+};
+
+// Parses one telemetry line for a case with `ranks` ranks. Returns the sample, or a message
+// naming what is wrong (a JSON pointer into the line and what was expected).
+std::variant<StepSample, std::string> parse_telemetry_line(std::string_view line, int ranks);
+
+// Tails a case's telemetry file into the store in batches; one instance per running case.
+class CaseIngest {
+ public:
+  CaseIngest(Store& store, std::int64_t case_id, int ranks, std::filesystem::path file)
+      : store_(store), case_id_(case_id), ranks_(ranks), tail_(std::move(file)) {}
+
+  // Reads what is new, stores it (one writer job per batch of about `batch_rows` rank-rows)
+  // and returns the number of steps stored.
+  std::int64_t poll(std::size_t batch_rows = 20000);
+
+ private:
+  Store& store_;
+  std::int64_t case_id_;
+  int ranks_;
+  TelemetryTail tail_;
+};
+
+}  // namespace sph::service

@@ -1,0 +1,234 @@
+#include "launcher.hpp"
+
+#include <dirent.h>
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/syscall.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+
+#include "util.hpp"
+
+#ifndef CLOSE_RANGE_CLOEXEC
+#define CLOSE_RANGE_CLOEXEC (1U << 2)
+#endif
+
+namespace sph::service {
+namespace {
+
+struct StatFields {
+  char state = '?';
+  pid_t session = -1;
+  std::int64_t start_ticks = 0;
+};
+
+std::optional<StatFields> read_stat(pid_t pid) {
+  char path[64];
+  std::snprintf(path, sizeof path, "/proc/%d/stat", static_cast<int>(pid));
+  std::ifstream in(path);
+  if (!in) return std::nullopt;
+  std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  // comm is in parentheses and may contain spaces: parse after the last ')'.
+  const auto close = text.rfind(')');
+  if (close == std::string::npos) return std::nullopt;
+  std::istringstream rest(text.substr(close + 1));
+  StatFields f;
+  long long ppid = 0, pgrp = 0, session = 0;
+  rest >> f.state >> ppid >> pgrp >> session;
+  std::string skip;
+  // Fields 7..21 (tty_nr .. itrealvalue), then 22 = starttime.
+  for (int i = 7; i <= 21; ++i) rest >> skip;
+  long long start = 0;
+  rest >> start;
+  if (!rest) return std::nullopt;
+  f.session = static_cast<pid_t>(session);
+  f.start_ticks = start;
+  return f;
+}
+
+ExitStatus from_wait_status(int status) {
+  ExitStatus s;
+  if (WIFEXITED(status)) {
+    s.exited = true;
+    s.code = WEXITSTATUS(status);
+  } else if (WIFSIGNALED(status)) {
+    s.signal = WTERMSIG(status);
+  }
+  return s;
+}
+
+}  // namespace
+
+std::string ExitStatus::describe() const {
+  if (exited) return "exit code " + std::to_string(code);
+  const char* name = strsignal(signal);
+  return "killed by signal " + std::to_string(signal) + (name ? std::string(" (") + name + ")" : "");
+}
+
+Process launch(const LaunchSpec& spec) {
+  if (spec.argv.empty()) throw std::invalid_argument("launch: empty argv");
+  // Everything the child needs is prepared before fork: after fork in a threaded program only
+  // async-signal-safe calls are allowed.
+  std::vector<char*> argv, envp;
+  for (const auto& a : spec.argv) argv.push_back(const_cast<char*>(a.c_str()));
+  argv.push_back(nullptr);
+  for (const auto& e : spec.env) envp.push_back(const_cast<char*>(e.c_str()));
+  envp.push_back(nullptr);
+  const int out_fd = ::open(spec.stdout_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  const int err_fd = ::open(spec.stderr_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  const int null_fd = ::open("/dev/null", O_RDONLY | O_CLOEXEC);
+  int pipe_fds[2] = {-1, -1};
+  auto close_all = [&] {
+    for (int fd : {out_fd, err_fd, null_fd, pipe_fds[0], pipe_fds[1]})
+      if (fd >= 0) ::close(fd);
+  };
+  if (out_fd < 0 || err_fd < 0 || null_fd < 0 || ::pipe2(pipe_fds, O_CLOEXEC) != 0) {
+    const int err = errno;
+    close_all();
+    throw std::runtime_error(std::string("launch: cannot open log files: ") + std::strerror(err));
+  }
+  const char* cwd = spec.cwd.c_str();
+  const pid_t pid = ::fork();
+  if (pid < 0) {
+    const int err = errno;
+    close_all();
+    throw std::runtime_error(std::string("launch: fork failed: ") + std::strerror(err));
+  }
+  if (pid == 0) {
+    // Child: own session (new process group), clean signal state, fds 0-2, exec.
+    ::setsid();
+    sigset_t none;
+    sigemptyset(&none);
+    ::sigprocmask(SIG_SETMASK, &none, nullptr);
+    for (int sig = 1; sig < NSIG; ++sig) ::signal(sig, SIG_DFL);
+    ::dup2(null_fd, 0);
+    ::dup2(out_fd, 1);
+    ::dup2(err_fd, 2);
+    if (::syscall(SYS_close_range, 3U, ~0U, CLOSE_RANGE_CLOEXEC) != 0) {
+      const long max_fd = ::sysconf(_SC_OPEN_MAX);
+      for (int fd = 3; fd < (max_fd > 0 ? max_fd : 4096); ++fd)
+        if (fd != pipe_fds[1]) ::fcntl(fd, F_SETFD, FD_CLOEXEC);
+    }
+    int err = 0;
+    if (*cwd && ::chdir(cwd) != 0) err = errno;
+    if (err == 0) {
+      ::execve(argv[0], argv.data(), envp.data());
+      err = errno;
+    }
+    [[maybe_unused]] ssize_t w = ::write(pipe_fds[1], &err, sizeof err);
+    ::_exit(127);
+  }
+  ::close(pipe_fds[1]);
+  pipe_fds[1] = -1;
+  int child_err = 0;
+  ssize_t n;
+  do {
+    n = ::read(pipe_fds[0], &child_err, sizeof child_err);
+  } while (n < 0 && errno == EINTR);
+  close_all();
+  if (n > 0) {
+    int status = 0;
+    ::waitpid(pid, &status, 0);
+    throw std::runtime_error("launch: cannot execute " + spec.argv[0] + ": " +
+                             std::strerror(child_err));
+  }
+  Process p;
+  p.pid = pid;
+  p.pgid = pid;
+  p.start_ticks = process_start_ticks(pid).value_or(0);
+  return p;
+}
+
+std::optional<ExitStatus> peek_exit(pid_t pid) {
+  siginfo_t info{};
+  if (::waitid(P_PID, static_cast<id_t>(pid), &info, WEXITED | WNOHANG | WNOWAIT) != 0) {
+    if (errno == ECHILD) return ExitStatus{true, 1, 0};  // already reaped elsewhere
+    return std::nullopt;
+  }
+  if (info.si_pid == 0) return std::nullopt;
+  ExitStatus s;
+  if (info.si_code == CLD_EXITED) {
+    s.exited = true;
+    s.code = info.si_status;
+  } else {
+    s.signal = info.si_status;
+  }
+  return s;
+}
+
+ExitStatus reap(pid_t pid) {
+  int status = 0;
+  pid_t r;
+  do {
+    r = ::waitpid(pid, &status, 0);
+  } while (r < 0 && errno == EINTR);
+  if (r < 0) return ExitStatus{true, 1, 0};
+  return from_wait_status(status);
+}
+
+bool signal_group(pid_t pgid, int sig) { return pgid > 1 && ::kill(-pgid, sig) == 0; }
+
+std::vector<pid_t> session_members(pid_t sid) {
+  std::vector<pid_t> out;
+  if (sid <= 1) return out;
+  DIR* d = ::opendir("/proc");
+  if (!d) return out;
+  const pid_t self = ::getpid();
+  while (dirent* e = ::readdir(d)) {
+    char* end = nullptr;
+    const long v = std::strtol(e->d_name, &end, 10);
+    if (!end || *end != '\0' || v <= 0) continue;
+    const auto pid = static_cast<pid_t>(v);
+    if (pid == self) continue;
+    auto st = read_stat(pid);
+    if (st && st->session == sid && st->state != 'Z' && st->state != 'X') out.push_back(pid);
+  }
+  ::closedir(d);
+  return out;
+}
+
+int signal_session(pid_t sid, int sig) {
+  int n = 0;
+  for (pid_t pid : session_members(sid))
+    if (::kill(pid, sig) == 0) ++n;
+  return n;
+}
+
+std::optional<std::int64_t> process_start_ticks(pid_t pid) {
+  auto st = read_stat(pid);
+  if (!st) return std::nullopt;
+  return st->start_ticks;
+}
+
+std::string boot_id() {
+  return trim(read_file("/proc/sys/kernel/random/boot_id").value_or(""));
+}
+
+std::optional<std::filesystem::path> find_on_path(const std::string& name) {
+  if (name.find('/') != std::string::npos) {
+    if (::access(name.c_str(), X_OK) == 0) return std::filesystem::absolute(name);
+    return std::nullopt;
+  }
+  const char* path = std::getenv("PATH");
+  std::string dirs = path ? path : "/usr/local/bin:/usr/bin:/bin";
+  std::size_t pos = 0;
+  while (pos <= dirs.size()) {
+    const auto colon = dirs.find(':', pos);
+    const std::string dir = dirs.substr(pos, colon == std::string::npos ? std::string::npos : colon - pos);
+    if (!dir.empty()) {
+      const auto cand = std::filesystem::path(dir) / name;
+      if (::access(cand.c_str(), X_OK) == 0) return cand;
+    }
+    if (colon == std::string::npos) break;
+    pos = colon + 1;
+  }
+  return std::nullopt;
+}
+
+}  // namespace sph::service

@@ -1,0 +1,111 @@
+#include "service.hpp"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <httplib.h>
+
+#include <cerrno>
+#include <cmath>
+#include <cstring>
+#include <chrono>
+#include <stdexcept>
+
+#include "api.hpp"
+#include "queue.hpp"
+#include "store.hpp"
+#include "util.hpp"
+
+namespace sph::service {
+namespace {
+
+// Reads the token, or creates it (O_EXCL, mode 0600) when `may_create`.
+std::string load_token(const std::filesystem::path& file, bool may_create, bool& generated) {
+  generated = false;
+  if (auto text = read_file(file)) {
+    std::string t = trim(*text);
+    if (t.empty()) throw std::runtime_error("token file is empty: " + file.string());
+    return t;
+  }
+  if (!may_create) throw std::runtime_error("cannot read token file " + file.string());
+  const std::string token = random_hex(32);
+  const int fd = ::open(file.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
+  if (fd < 0) {
+    if (errno == EEXIST) return load_token(file, false, generated);  // raced with another start
+    throw std::runtime_error("cannot create token file " + file.string() + ": " +
+                             std::strerror(errno));
+  }
+  const std::string line = token + "\n";
+  const bool ok = ::write(fd, line.data(), line.size()) == static_cast<ssize_t>(line.size());
+  ::fsync(fd);
+  ::close(fd);
+  if (!ok) throw std::runtime_error("cannot write token file " + file.string());
+  generated = true;
+  return token;
+}
+
+}  // namespace
+
+Service::Service(ServiceConfig cfg) : cfg_(std::move(cfg)) {
+  std::error_code ec;
+  std::filesystem::create_directories(cfg_.data_dir / "cases", ec);
+  if (ec)
+    throw std::runtime_error("cannot create data folder " + cfg_.data_dir.string() + ": " +
+                             ec.message());
+  if (cfg_.token_file.empty()) {
+    token_file_ = cfg_.data_dir / "token";
+    token_ = load_token(token_file_, true, token_generated_);
+  } else {
+    token_file_ = cfg_.token_file;
+    token_ = load_token(token_file_, false, token_generated_);
+  }
+  store_ = std::make_unique<Store>(cfg_.data_dir / "service.db");
+  RunnerConfig rc;
+  rc.data_dir = cfg_.data_dir;
+  rc.engine = cfg_.engine;
+  rc.mpirun = cfg_.mpirun;
+  rc.max_ranks = cfg_.max_ranks;
+  rc.kill_grace = std::chrono::milliseconds(static_cast<long>(std::lround(cfg_.kill_grace_s * 1000)));
+  rc.poll = std::chrono::milliseconds(std::max(1L, static_cast<long>(std::lround(cfg_.poll_interval_s * 1000))));
+  queue_ = std::make_unique<RunQueue>(*store_, rc);
+  ctx_ = std::make_unique<ApiContext>(ApiContext{*store_, *queue_, cfg_, token_});
+  http_ = std::make_unique<httplib::Server>();
+  const int threads = cfg_.http_threads;
+  http_->new_task_queue = [threads] { return new httplib::ThreadPool(static_cast<size_t>(threads)); };
+  http_->set_read_timeout(10, 0);
+  http_->set_write_timeout(30, 0);
+  register_api(*http_, *ctx_);
+}
+
+Service::~Service() { stop(); }
+
+int Service::start() {
+  queue_->start();
+  if (cfg_.port == 0)
+    port_ = http_->bind_to_any_port(cfg_.host);
+  else
+    port_ = http_->bind_to_port(cfg_.host, cfg_.port) ? cfg_.port : -1;
+  if (port_ <= 0) {
+    queue_->stop();
+    throw std::runtime_error("cannot listen on " + cfg_.host + ":" + std::to_string(cfg_.port));
+  }
+  listener_ = std::thread([this] {
+    http_->listen_after_bind();
+    listener_done_ = true;
+  });
+  // httplib's stop() is a no-op until the accept loop runs: wait for it, so that a stop()
+  // right after start() cannot leave the listener running forever.
+  while (!http_->is_running() && !listener_done_) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  return port_;
+}
+
+void Service::stop() {
+  if (stopped_) return;
+  stopped_ = true;
+  if (http_) http_->stop();
+  if (listener_.joinable()) listener_.join();
+  if (queue_) queue_->stop();
+}
+
+}  // namespace sph::service

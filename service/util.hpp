@@ -1,0 +1,34 @@
+// Small helpers shared by the service modules: clocks, files, tokens.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <string_view>
+
+namespace sph::service {
+
+// Wall-clock time as ISO 8601 UTC with milliseconds, e.g. "2024-05-01T12:00:00.123Z".
+std::string now_iso8601();
+
+// Whole file as a string; std::nullopt when it cannot be opened.
+std::optional<std::string> read_file(const std::filesystem::path& file);
+
+// The last `max_bytes` of a file (whole file when shorter); "" when it cannot be opened.
+std::string read_file_tail(const std::filesystem::path& file, std::size_t max_bytes);
+
+// Writes `content` to `file` atomically (temporary file, fsync, rename). Throws on failure.
+void write_file_atomic(const std::filesystem::path& file, std::string_view content,
+                       unsigned mode = 0644);
+
+// `n_bytes` random bytes from the kernel (getrandom), hex encoded.
+std::string random_hex(std::size_t n_bytes);
+
+// Equality of two secrets in time independent of where they differ (and of `given`'s content).
+bool constant_time_equal(std::string_view expected, std::string_view given);
+
+// Trims ASCII whitespace at both ends.
+std::string trim(std::string_view s);
+
+}  // namespace sph::service

@@ -1,0 +1,133 @@
+// Flags and the mirrored config file; the `sph-service submit` client against a live server.
+#include <sys/wait.h>
+
+#include <fstream>
+
+#include "ingest.hpp"
+#include "support.hpp"
+
+namespace svc_test {
+namespace {
+
+using sph::service::parse_command_line;
+
+sph::service::CommandLine parse(std::vector<std::string> args) {
+  std::vector<const char*> argv = {"sph-service"};
+  for (auto& a : args) argv.push_back(a.c_str());
+  return parse_command_line(static_cast<int>(argv.size()), argv.data());
+}
+
+TEST(ServiceConfig, FlagsAndDefaults) {
+  auto d = parse({});
+  ASSERT_TRUE(d.config);
+  EXPECT_EQ(d.config->host, "127.0.0.1");  // loopback by default
+  EXPECT_EQ(d.config->port, 8080);
+  auto f = parse({"--listen", "0.0.0.0:9000", "--data", "/tmp/x", "--max-ranks", "6",
+                  "--kill-grace=2.5", "--token-file", "/tmp/t"});
+  ASSERT_TRUE(f.config) << f.message;
+  EXPECT_EQ(f.config->host, "0.0.0.0");
+  EXPECT_EQ(f.config->port, 9000);
+  EXPECT_EQ(f.config->data_dir, "/tmp/x");
+  EXPECT_EQ(f.config->max_ranks, 6);
+  EXPECT_DOUBLE_EQ(f.config->kill_grace_s, 2.5);
+  EXPECT_EQ(f.config->token_file, "/tmp/t");
+  EXPECT_EQ(parse({"--listen", ":0"}).config->port, 0);
+  EXPECT_EQ(parse({"--listen", "[::1]:81"}).config->host, "::1");
+  for (auto bad : std::vector<std::vector<std::string>>{{"--listen", "host:99999"},
+                                                        {"--max-ranks", "zero"},
+                                                        {"--max-ranks", "0"},
+                                                        {"--bogus", "1"},
+                                                        {"--data"},
+                                                        {"stray"}}) {
+    auto r = parse(bad);
+    EXPECT_FALSE(r.config) << bad[0];
+    EXPECT_EQ(r.exit_code, 2);
+  }
+  EXPECT_EQ(parse({"--help"}).exit_code, 0);
+  EXPECT_NE(parse({"--version"}).message.find("sph-service"), std::string::npos);
+}
+
+TEST(ServiceConfig, ConfigFileMirrorsFlagsAndFlagsWin) {
+  TempDir dir;
+  const auto file = dir.path / "svc.json";
+  std::ofstream(file) << R"({"listen": "127.0.0.1:7000", "data": "state", "max_ranks": 3,
+                             "kill_grace": 1, "token_file": "tok"})";
+  auto r = parse({"--config", file.string(), "--max-ranks", "5"});
+  ASSERT_TRUE(r.config) << r.message;
+  EXPECT_EQ(r.config->port, 7000);
+  EXPECT_EQ(r.config->max_ranks, 5);                     // the flag wins
+  EXPECT_EQ(r.config->data_dir, dir.path / "state");     // relative to the file
+  EXPECT_EQ(r.config->token_file, dir.path / "tok");
+  EXPECT_DOUBLE_EQ(r.config->kill_grace_s, 1.0);
+  std::ofstream(file) << R"({"lissen": "127.0.0.1:7000"})";
+  auto bad = parse({"--config", file.string()});
+  EXPECT_FALSE(bad.config);
+  EXPECT_NE(bad.message.find("lissen"), std::string::npos);
+}
+
+TEST(ServiceConfig, FastAndCheckedTelemetryParsersAgree) {
+  // Lines the fast reader takes and lines it hands to the checked parser must give the same
+  // samples: extra keys, escaped strings, exponents, any rank order, missing optional fields.
+  const std::vector<std::string> lines = {
+      R"({"step": 3, "t": 3e-3, "dt": 1E-3, "wall_time": 0.5, "ranks": [{"rank": 1, "sph_time": 2.5e-1, "n_fluid": 7}, {"rank": 0, "sph_time": 0.125, "n_halo": 3, "bounds": {"min": [0, 1], "max": [2, 3]}}]})",
+      R"({"step":4,"t":0.004,"ranks":[{"rank":0,"extra":{"a":[1,2,{"b":null}]},"sph_time":1},{"rank":1,"note":"x\"y","sph_time":2}],"engine":"v1"})",
+      R"(  {"ranks": [{"sph_time": 1, "rank": 0}, {"rank": 1}], "t": 1, "step": 5}  )"};
+  for (const auto& line : lines) {
+    auto p = sph::service::parse_telemetry_line(line, 2);
+    ASSERT_TRUE(std::holds_alternative<sph::service::StepSample>(p))
+        << line << " -> " << std::get<std::string>(p);
+    const auto& s = std::get<sph::service::StepSample>(p);
+    const json j = json::parse(line);
+    EXPECT_EQ(s.step, j["step"].get<std::int64_t>());
+    EXPECT_DOUBLE_EQ(s.t, j["t"].get<double>());
+    for (const auto& r : j["ranks"]) {
+      const auto& got = s.ranks[r["rank"].get<std::size_t>()];
+      EXPECT_DOUBLE_EQ(got.sph_time, r.value("sph_time", 0.0));
+      EXPECT_EQ(got.n_fluid, r.value("n_fluid", 0));
+      EXPECT_EQ(got.n_halo, r.value("n_halo", 0));
+    }
+  }
+  EXPECT_EQ(std::get<sph::service::StepSample>(sph::service::parse_telemetry_line(lines[0], 2)).ranks[0].dim, 2);
+  // Refused by both: NaN-like tokens, duplicate ranks, a trailing comma, trailing garbage.
+  for (const char* bad : {R"({"step": 1, "t": NaN, "ranks": []})",
+                          R"({"step": 1, "t": 0, "ranks": [{"rank": 0}, {"rank": 0}]})",
+                          R"({"step": 1, "t": 0, "ranks": [{"rank": 0}, {"rank": 1},]})",
+                          R"({"step": 1, "t": 0, "ranks": [{"rank": 0}, {"rank": 1}]} x)"})
+    EXPECT_TRUE(std::holds_alternative<std::string>(sph::service::parse_telemetry_line(bad, 2))) << bad;
+}
+
+TEST(ServiceConfig, SubmitClientFollowsACaseToItsSummary) {
+  TestService svc;
+  TempDir dir;
+  const auto case_file = dir.path / "tiny.json";
+  std::ofstream(case_file) << tiny_case("fake:steps=5,sleep=0.01").dump();
+  sph::service::LaunchSpec spec;
+  spec.argv = {SPH_TEST_SERVICE_BIN, "submit", case_file.string(), "--url",
+               "http://127.0.0.1:" + std::to_string(svc.port()), "--token-file",
+               (svc.data_dir() / "token").string(), "--ranks", "2", "--set", "time.end=0.5"};
+  spec.env = {"PATH=/usr/bin:/bin"};
+  spec.stdout_file = dir.path / "out";
+  spec.stderr_file = dir.path / "err";
+  auto p = sph::service::launch(spec);
+  int status = 0;
+  ::waitpid(p.pid, &status, 0);
+  const std::string out = sph::service::read_file(dir.path / "out").value_or("");
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0)
+      << out << sph::service::read_file(dir.path / "err").value_or("");
+  EXPECT_NE(out.find("state: completed"), std::string::npos) << out;
+  EXPECT_NE(out.find("/api/v1/cases/1"), std::string::npos) << out;
+  auto c = svc.client();
+  EXPECT_DOUBLE_EQ(get_case(*c, 1)["time_end"].get<double>(), 0.5);
+  // A case the validator refuses: exit code 2 and the JSON path on stderr.
+  json bad = tiny_case();
+  bad["physics"]["alpha"] = "lots";
+  std::ofstream(case_file) << bad.dump();
+  spec.argv.resize(7);
+  p = sph::service::launch(spec);
+  ::waitpid(p.pid, &status, 0);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 2);
+  EXPECT_NE(sph::service::read_file(dir.path / "err")->find("/case/physics/alpha"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace svc_test
