@@ -269,6 +269,7 @@ void Solver<D>::for_each_neighbour_range(std::uint32_t cell, Fn&& fn) const {
 
 template <int D>
 void Solver<D>::ghost_pass() {
+  const Kernel<D> K = kernel_;  // a local copy: stores through array pointers cannot alias it
   using Mat = Eigen::Matrix<double, D + 1, D + 1>;
   using Vec = Eigen::Matrix<double, D + 1, 1>;
   const double s2 = kernel_.support * kernel_.support;
@@ -296,7 +297,7 @@ void Solver<D>::ghost_pass() {
             d(a + 1) = da * inv_h;
           }
           if (r2 >= s2) continue;
-          const double w = kernel_.value(std::sqrt(r2)) * M[j] / rho_[j];
+          const double w = K.value(std::sqrt(r2)) * M[j] / rho_[j];
           A.noalias() += w * d * d.transpose();
           b_rho += (w * rho_[j]) * d;
           for (int a = 0; a < D; ++a) b_u[a] += (w * u_[a][j]) * d;
@@ -340,9 +341,12 @@ void Solver<D>::ghost_pass() {
 
 template <int D>
 void Solver<D>::density_gradient_pass() {
+  const Kernel<D> K = kernel_;
+  volume_.resize(rho_.size());
+  for (std::size_t i = 0; i < rho_.size(); ++i) volume_[i] = mass_[i] / rho_[i];  // V_j = m_j / ρ_j
   using Mat = Eigen::Matrix<double, D, D>;
   const double s2 = kernel_.support * kernel_.support;
-  const double* M = mass_.data();
+  const double* Vol = volume_.data();
   std::array<const double*, D> X;
   for (int a = 0; a < D; ++a) X[a] = x_[a].data();
   const double* R = rho_.data();
@@ -379,8 +383,8 @@ void Solver<D>::density_gradient_pass() {
       NJ[count] = j;
       NR[count] = rr;
       ++count;
-      const double F = kernel_.grad_factor(rr);
-      const double V = M[j] / R[j];
+      const double F = K.grad_factor(rr);
+      const double V = Vol[j];
       const double w = terms::renormalisation_weight(F, V);
       const double fv = F * V;
       const double drho = (R[j] - rho_i) * fv;
@@ -418,7 +422,8 @@ void Solver<D>::density_gradient_pass() {
 template <int D>
 template <bool Delta, bool Shift>
 void Solver<D>::force_pass() {
-  const double* M = mass_.data();
+  const Kernel<D> K = kernel_;
+  const double* Vol = volume_.data();
   const double alpha_h_c = p_.alpha * p_.h * p_.c0;
   const double eps_h2 = visc_eps * p_.h * p_.h;
   const double delta_h_c = p_.delta * p_.h * p_.c0;
@@ -453,8 +458,8 @@ void Solver<D>::force_pass() {
       double r[D];
       for (int a = 0; a < D; ++a) r[a] = xi[a] - X[a][j];
       const double r2 = rr * rr;
-      const double F = kernel_.grad_factor(rr);
-      const double V = M[j] / R[j];
+      const double F = K.grad_factor(rr);
+      const double V = Vol[j];
       double ur = 0;
       for (int a = 0; a < D; ++a) ur += (ui[a] - U[a][j]) * r[a];
       const double cp = terms::pressure(p_i, P[j], F, V);
@@ -467,7 +472,7 @@ void Solver<D>::force_pass() {
       }
       double cs = 0;
       if constexpr (Shift) {
-        cs = terms::shifting(kernel_.value(rr), inv_W_dx, F, V);
+        cs = terms::shifting(K.value(rr), inv_W_dx, F, V);
         near = near || Lam[j] < surface_lambda;
       }
       for (int a = 0; a < D; ++a) {

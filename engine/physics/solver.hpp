@@ -182,6 +182,7 @@ class Solver {
   // per-stage work arrays (sorted storage)
   std::array<std::vector<double>, D> x0_, u0_, acc_, grad_, normal_, shift_;
   std::vector<double> rho0_, drho_, lambda_;
+  std::vector<double> volume_;  // m/ρ of every local particle, per stage
   std::vector<std::uint8_t> near_surface_;
   // neighbours of fluid particle fluid_idx_[k]: nbr_j_/nbr_r_[nbr_off_[k] .. nbr_off_[k+1])
   std::vector<std::uint32_t> nbr_off_, nbr_j_;
