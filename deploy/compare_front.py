@@ -19,6 +19,8 @@ g = math.sqrt(sum(c * c for c in case["gravity"]))
 rows = list(csv.DictReader(open(f"{run}/gauges.csv")))
 T = [n * float(r["t"]) * math.sqrt(g / a) for r in rows]
 Z = [(float(r["front"]) - block["min"][0]) / a for r in rows]
+# the comparison ends where the run's front reaches the opposite wall
+wall_Z = (case["tank"]["max"][0] - block["min"][0]) / a
 ref = list(csv.DictReader(line for line in open(ref_file) if not line.startswith("#")))
 
 def at(t):
@@ -33,8 +35,8 @@ err = []
 for r in ref:
     t, z = float(r["T_mm"]), float(r["Z_mm"])
     zr = at(t)
-    if zr is None:
-        continue
+    if zr is None or zr > wall_Z - 0.05:
+        break
     err.append(zr - z)
     print(f"  {t:5.2f}  {z:6.2f}  {zr:6.2f}  {zr - z:+6.2f}")
 if err:

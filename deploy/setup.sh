@@ -5,7 +5,7 @@
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 packages=(
-  build-essential cmake pkg-config git
+  build-essential cmake pkg-config git curl
   openmpi-bin libopenmpi-dev
   libeigen3-dev
   libhdf5-openmpi-dev hdf5-tools
