@@ -180,6 +180,16 @@ void Solver<D>::update_pressure() {
 }
 
 template <int D>
+template <class Fn>
+void Solver<D>::for_each_neighbour_range(std::uint32_t cell, Fn&& fn) const {
+  const std::uint32_t* start = cells_.start.data();
+  for (const std::int64_t off : rows_) {
+    const std::int64_t c = static_cast<std::int64_t>(cell) + off;
+    fn(start[c], start[c + 3]);
+  }
+}
+
+template <int D>
 void Solver<D>::sort_particles() {
   const std::size_t n = key_.size();
   std::array<const double*, D> pos;
@@ -232,38 +242,35 @@ void Solver<D>::sort_particles() {
   near_surface_.assign(n, 0);
   rows_ = cells_.lattice.row_offsets();
 
-  // Verlet list: candidates within support + skin of every fluid particle, in canonical order
-  // (stencil rows, then cell order by key). Both stages of the step filter it by the support.
+  // Half Verlet list: for every local particle k, the particles j after it in the canonical
+  // order (stencil rows ascend the sorted storage) within support + skin, kept when k or j is an
+  // owned fluid particle. Each pair is evaluated once and scattered to both (Newton's third law).
+  // A particle's sum then runs over its pairs in one fixed order on every rank: first the pairs
+  // (k, i) with k before i, as k ascends, then its own pairs (i, j) as j ascends.
   const double rv = kernel_.support + skin_;
   const double rv2 = rv * rv;
-  verlet_off_.resize(fluid_idx_.size() + 1);
+  need_.assign(n, 0);
+  for (const std::uint32_t i : fluid_idx_) need_[i] = 1;
+  verlet_off_.assign(n + 1, 0);
   verlet_j_.clear();
-  verlet_off_[0] = 0;
-  for (std::size_t k = 0; k < fluid_idx_.size(); ++k) {
-    const std::uint32_t i = fluid_idx_[k];
-    double xi[D];
-    for (int a = 0; a < D; ++a) xi[a] = x_[a][i];
-    for_each_neighbour_range(cells_.cell[i], [&](std::uint32_t b, std::uint32_t e) {
-      for (std::uint32_t j = b; j < e; ++j) {
-        double r2 = 0;
-        for (int a = 0; a < D; ++a) {
-          const double d = xi[a] - x_[a][j];
-          r2 += d * d;
+  for (std::size_t k = 0; k < n; ++k) {
+    if (cells_.cell[k] != outside) {
+      double xk[D];
+      for (int a = 0; a < D; ++a) xk[a] = x_[a][k];
+      const bool need_k = need_[k];
+      for_each_neighbour_range(cells_.cell[k], [&](std::uint32_t b, std::uint32_t e) {
+        for (std::uint32_t j = std::max<std::uint32_t>(b, static_cast<std::uint32_t>(k + 1)); j < e; ++j) {
+          if (!need_k && !need_[j]) continue;
+          double r2 = 0;
+          for (int a = 0; a < D; ++a) {
+            const double d = xk[a] - x_[a][j];
+            r2 += d * d;
+          }
+          if (r2 < rv2) verlet_j_.push_back(j);
         }
-        if (r2 < rv2 && j != i) verlet_j_.push_back(j);
-      }
-    });
+      });
+    }
     verlet_off_[k + 1] = static_cast<std::uint32_t>(verlet_j_.size());
-  }
-}
-
-template <int D>
-template <class Fn>
-void Solver<D>::for_each_neighbour_range(std::uint32_t cell, Fn&& fn) const {
-  const std::uint32_t* start = cells_.start.data();
-  for (const std::int64_t off : rows_) {
-    const std::int64_t c = static_cast<std::int64_t>(cell) + off;
-    fn(start[c], start[c + 3]);
   }
 }
 
@@ -342,40 +349,41 @@ void Solver<D>::ghost_pass() {
 template <int D>
 void Solver<D>::density_gradient_pass() {
   const Kernel<D> K = kernel_;
-  volume_.resize(rho_.size());
-  for (std::size_t i = 0; i < rho_.size(); ++i) volume_[i] = mass_[i] / rho_[i];  // V_j = m_j / ρ_j
+  const std::size_t n = rho_.size();
+  volume_.resize(n);
+  for (std::size_t i = 0; i < n; ++i) volume_[i] = mass_[i] / rho_[i];  // V_j = m_j / ρ_j
   using Mat = Eigen::Matrix<double, D, D>;
-  const double s2 = kernel_.support * kernel_.support;
+  constexpr int NB = D * (D + 1) / 2;
+  const double s2 = K.support * K.support;
   const double* Vol = volume_.data();
   std::array<const double*, D> X;
   for (int a = 0; a < D; ++a) X[a] = x_[a].data();
   const double* R = rho_.data();
-  // The neighbours found here (r < support, canonical order) and their distances are kept for
-  // the force pass of the same stage, which then scans no candidates and takes no square roots.
-  nbr_off_.resize(fluid_idx_.size() + 1);
+  // Accumulators, particle-major: B (upper triangle), G = Σ(ρj-ρi)∇W V, Γ = Σ∇W V.
+  constexpr int NA = NB + 2 * D;
+  acc_a_.assign(n * NA, 0.0);
+  double* A = acc_a_.data();
+  // The pairs within the support, and their distances, are kept for the force pass.
+  nbr_off_.assign(n + 1, 0);
   nbr_j_.resize(verlet_j_.size());
   nbr_r_.resize(verlet_j_.size());
   std::uint32_t* NJ = nbr_j_.data();
   double* NR = nbr_r_.data();
   const std::uint32_t* VJ = verlet_j_.data();
   const std::uint32_t* VO = verlet_off_.data();
-  std::uint32_t* NO = nbr_off_.data();
   std::uint32_t count = 0;
-  NO[0] = 0;
-  const std::size_t nf = fluid_idx_.size();
-  for (std::size_t k = 0; k < nf; ++k) {
-    const std::uint32_t i = fluid_idx_[k];
-    double B[D][D] = {};
-    double G[D] = {}, Gam[D] = {};
-    double xi[D];
-    for (int a = 0; a < D; ++a) xi[a] = X[a][i];
-    const double rho_i = R[i];
-    for (std::uint32_t n = VO[k]; n < VO[k + 1]; ++n) {
-      const std::uint32_t j = VJ[n];
-      double r[D];
+  for (std::size_t k = 0; k < n; ++k) {
+    double ak[NA];
+    for (int c = 0; c < NA; ++c) ak[c] = A[k * NA + c];
+    double xk[D];
+    for (int a = 0; a < D; ++a) xk[a] = X[a][k];
+    const double rho_k = R[k], V_k = Vol[k];
+    for (std::uint32_t m = VO[k]; m < VO[k + 1]; ++m) {
+      const std::uint32_t j = VJ[m];
+      double r[D];  // r_kj
       double r2 = 0;
       for (int a = 0; a < D; ++a) {
-        r[a] = xi[a] - X[a][j];
+        r[a] = xk[a] - X[a][j];
         r2 += r[a] * r[a];
       }
       if (r2 >= s2) continue;
@@ -384,20 +392,34 @@ void Solver<D>::density_gradient_pass() {
       NR[count] = rr;
       ++count;
       const double F = K.grad_factor(rr);
-      const double V = Vol[j];
-      const double w = terms::renormalisation_weight(F, V);
-      const double fv = F * V;
-      const double drho = (R[j] - rho_i) * fv;
+      const double V_j = Vol[j];
+      const double wk = terms::renormalisation_weight(F, V_j), wj = terms::renormalisation_weight(F, V_k);
+      const double drho = R[j] - rho_k;  // G_k += drho F V_j r_kj;  G_j += drho F V_k r_kj
+      const double fk = F * V_j, fj = F * V_k;
+      double* aj = &A[static_cast<std::size_t>(j) * NA];
+      int c = 0;
+      for (int a = 0; a < D; ++a)
+        for (int b = a; b < D; ++b, ++c) {
+          const double rab = r[a] * r[b];
+          ak[c] += wk * rab;
+          aj[c] += wj * rab;
+        }
       for (int a = 0; a < D; ++a) {
-        for (int c = a; c < D; ++c) B[a][c] += w * r[a] * r[c];
-        G[a] += drho * r[a];
-        Gam[a] += fv * r[a];
+        ak[NB + a] += drho * fk * r[a];
+        aj[NB + a] += drho * fj * r[a];
+        ak[NB + D + a] += fk * r[a];
+        aj[NB + D + a] -= fj * r[a];
       }
     }
-    NO[k + 1] = count;
+    nbr_off_[k + 1] = count;
+    for (int c = 0; c < NA; ++c) A[k * NA + c] = ak[c];
+  }
+  for (const std::uint32_t i : fluid_idx_) {
+    const double* ai = &A[static_cast<std::size_t>(i) * NA];
     Mat Bm;
+    int c = 0;
     for (int a = 0; a < D; ++a)
-      for (int c = a; c < D; ++c) Bm(a, c) = Bm(c, a) = B[a][c];
+      for (int b = a; b < D; ++b, ++c) Bm(a, b) = Bm(b, a) = ai[c];
     const double lam = min_eigenvalue<D>(Bm);
     lambda_[i] = lam;
     // L_i = B_i^{-1} (seed eq. 6); for a particle with a nearly empty support B is singular,
@@ -405,8 +427,8 @@ void Solver<D>::density_gradient_pass() {
     Mat L = lam > 1e-3 ? Mat(Bm.inverse()) : Mat::Identity();
     Eigen::Matrix<double, D, 1> Gv, Nv;
     for (int a = 0; a < D; ++a) {
-      Gv(a) = G[a];
-      Nv(a) = Gam[a];
+      Gv(a) = ai[NB + a];
+      Nv(a) = ai[NB + D + a];
     }
     const Eigen::Matrix<double, D, 1> g = L * Gv;
     Eigen::Matrix<double, D, 1> nrm = -(L * Nv);
@@ -423,11 +445,12 @@ template <int D>
 template <bool Delta, bool Shift>
 void Solver<D>::force_pass() {
   const Kernel<D> K = kernel_;
+  const std::size_t n = rho_.size();
   const double* Vol = volume_.data();
   const double alpha_h_c = p_.alpha * p_.h * p_.c0;
   const double eps_h2 = visc_eps * p_.h * p_.h;
   const double delta_h_c = p_.delta * p_.h * p_.c0;
-  const double inv_W_dx = 1.0 / kernel_.value(p_.dx);
+  const double inv_W_dx = 1.0 / K.value(p_.dx);
   std::array<const double*, D> X, U, Gr;
   for (int a = 0; a < D; ++a) {
     X[a] = x_[a].data();
@@ -437,60 +460,84 @@ void Solver<D>::force_pass() {
   const double* R = rho_.data();
   const double* P = pres_.data();
   const double* Lam = lambda_.data();
-  double max_acc = 0;
+  // Accumulators, particle-major: pressure term (before 1/ρ), viscous term, shifting ∇C,
+  // divergence (before ρ), δ diffusion (before δ h c), near-surface flag.
+  constexpr int NF = 3 * D + 3;
+  constexpr int AP = 0, AV = D, SH = 2 * D, DIV = 3 * D, DIF = 3 * D + 1, NEAR = 3 * D + 2;
+  acc_f_.assign(n * NF, 0.0);
+  double* A = acc_f_.data();
   const std::uint32_t* NJ = nbr_j_.data();
   const double* NR = nbr_r_.data();
-  for (std::size_t k = 0; k < fluid_idx_.size(); ++k) {
-    const std::uint32_t i = fluid_idx_[k];
-    double ap[D] = {}, av[D] = {}, sh[D] = {};
-    double div = 0, diff = 0;
-    bool near = false;
-    double xi[D], ui[D], gi[D];
+  for (std::size_t k = 0; k < n; ++k) {
+    if (nbr_off_[k] == nbr_off_[k + 1]) continue;
+    double ak[NF];
+    for (int c = 0; c < NF; ++c) ak[c] = A[k * NF + c];
+    double xk[D], uk[D], gk[D];
     for (int a = 0; a < D; ++a) {
-      xi[a] = X[a][i];
-      ui[a] = U[a][i];
-      gi[a] = Gr[a][i];
+      xk[a] = X[a][k];
+      uk[a] = U[a][k];
+      gk[a] = Gr[a][k];
     }
-    const double rho_i = R[i], p_i = P[i];
-    for (std::uint32_t n = nbr_off_[k]; n < nbr_off_[k + 1]; ++n) {
-      const std::uint32_t j = NJ[n];
-      const double rr = NR[n];
-      double r[D];
-      for (int a = 0; a < D; ++a) r[a] = xi[a] - X[a][j];
+    const double rho_k = R[k], p_k = P[k], V_k = Vol[k];
+    const bool surface_k = Lam[k] < surface_lambda;
+    for (std::uint32_t m = nbr_off_[k]; m < nbr_off_[k + 1]; ++m) {
+      const std::uint32_t j = NJ[m];
+      const double rr = NR[m];
+      double r[D];  // r_kj
+      for (int a = 0; a < D; ++a) r[a] = xk[a] - X[a][j];
       const double r2 = rr * rr;
       const double F = K.grad_factor(rr);
-      const double V = Vol[j];
-      double ur = 0;
-      for (int a = 0; a < D; ++a) ur += (ui[a] - U[a][j]) * r[a];
-      const double cp = terms::pressure(p_i, P[j], F, V);
-      const double cv = terms::viscosity(alpha_h_c, ur, r2, eps_h2, F, V);
-      div += terms::divergence(ur, F, V);
+      const double V_j = Vol[j];
+      double ur = 0;  // u_kj · r_kj, the same for (j, k)
+      for (int a = 0; a < D; ++a) ur += (uk[a] - U[a][j]) * r[a];
+      double* aj = &A[static_cast<std::size_t>(j) * NF];
+      // k gets the terms with V_j along r_kj, j those with V_k along r_jk = -r_kj.
+      const double cpk = terms::pressure(p_k, P[j], F, V_j), cpj = terms::pressure(P[j], p_k, F, V_k);
+      const double cvk = terms::viscosity(alpha_h_c, ur, r2, eps_h2, F, V_j);
+      const double cvj = terms::viscosity(alpha_h_c, ur, r2, eps_h2, F, V_k);
+      ak[DIV] += terms::divergence(ur, F, V_j);
+      aj[DIV] += terms::divergence(ur, F, V_k);
       if constexpr (Delta) {
         double gr = 0;
-        for (int a = 0; a < D; ++a) gr += (gi[a] + Gr[a][j]) * r[a];
-        diff += terms::density_diffusion(rho_i, R[j], gr, F, V);
+        for (int a = 0; a < D; ++a) gr += (gk[a] + Gr[a][j]) * r[a];
+        ak[DIF] += terms::density_diffusion(rho_k, R[j], gr, F, V_j);
+        aj[DIF] += terms::density_diffusion(R[j], rho_k, -gr, F, V_k);
       }
-      double cs = 0;
+      double csk = 0, csj = 0;
       if constexpr (Shift) {
-        cs = terms::shifting(K.value(rr), inv_W_dx, F, V);
-        near = near || Lam[j] < surface_lambda;
+        const double W = K.value(rr);
+        csk = terms::shifting(W, inv_W_dx, F, V_j);
+        csj = terms::shifting(W, inv_W_dx, F, V_k);
+        if (Lam[j] < surface_lambda) ak[NEAR] = 1;
+        if (surface_k) aj[NEAR] = 1;
       }
       for (int a = 0; a < D; ++a) {
-        ap[a] += cp * r[a];
-        av[a] += cv * r[a];
-        if constexpr (Shift) sh[a] += cs * r[a];
+        ak[AP + a] += cpk * r[a];
+        aj[AP + a] -= cpj * r[a];
+        ak[AV + a] += cvk * r[a];
+        aj[AV + a] -= cvj * r[a];
+        if constexpr (Shift) {
+          ak[SH + a] += csk * r[a];
+          aj[SH + a] -= csj * r[a];
+        }
       }
     }
+    for (int c = 0; c < NF; ++c) A[k * NF + c] = ak[c];
+  }
+  double max_acc = 0;
+  for (const std::uint32_t i : fluid_idx_) {
+    const double* ai = &A[static_cast<std::size_t>(i) * NF];
+    const double rho_i = R[i];
     double a2 = 0;
     for (int a = 0; a < D; ++a) {
-      const double acc = ap[a] / rho_i + av[a] + p_.gravity[a];
+      const double acc = ai[AP + a] / rho_i + ai[AV + a] + p_.gravity[a];
       acc_[a][i] = acc;
       a2 += acc * acc;
-      if constexpr (Shift) shift_[a][i] = sh[a];
+      if constexpr (Shift) shift_[a][i] = ai[SH + a];
     }
-    if constexpr (Shift) near_surface_[i] = near;
+    if constexpr (Shift) near_surface_[i] = ai[NEAR] != 0;
     max_acc = std::max(max_acc, a2);
-    drho_[i] = rho_i * div + (Delta ? delta_h_c * diff : 0.0);
+    drho_[i] = rho_i * ai[DIV] + (Delta ? delta_h_c * ai[DIF] : 0.0);
   }
   max_acc_ = std::sqrt(max_acc);
 }

@@ -184,9 +184,11 @@ class Solver {
   std::vector<double> rho0_, drho_, lambda_;
   std::vector<double> volume_;  // m/ρ of every local particle, per stage
   std::vector<std::uint8_t> near_surface_;
-  // neighbours of fluid particle fluid_idx_[k]: nbr_j_/nbr_r_[nbr_off_[k] .. nbr_off_[k+1])
+  // pairs (k, j), j after k, within the support: nbr_j_/nbr_r_[nbr_off_[k] .. nbr_off_[k+1])
   std::vector<std::uint32_t> nbr_off_, nbr_j_;
-  std::vector<std::uint32_t> verlet_off_, verlet_j_;  // per step, radius support + skin
+  std::vector<std::uint32_t> verlet_off_, verlet_j_;  // half list per step, radius support + skin
+  std::vector<std::uint8_t> need_;                   // owned fluid: its sums are wanted
+  std::vector<double> acc_a_, acc_f_;                // pair-pass accumulators, particle-major
   std::vector<double> nbr_r_;  // a neighbour is a free-surface particle
 
   std::vector<GhostNode<D>> ghosts_;  // by ghost gid

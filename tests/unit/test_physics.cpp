@@ -244,8 +244,12 @@ TEST(GhostWalls, FillSupportAndMirror) {
     EXPECT_FALSE(x > 0 && x < 0.6 && y > 0 && y < 0.6);
     const auto& gn = s.ghost_node(g);
     // node = mirror: midpoint lies on the wall surface along each mirrored axis
-    if (gn.mirror & 1u) EXPECT_NEAR(std::min(std::abs((x + gn.node[0]) / 2), std::abs((x + gn.node[0]) / 2 - 0.6)), 0.0, 1e-12);
-    if (gn.mirror & 2u) EXPECT_NEAR(std::min(std::abs((y + gn.node[1]) / 2), std::abs((y + gn.node[1]) / 2 - 0.6)), 0.0, 1e-12);
+    if (gn.mirror & 1u) {
+      EXPECT_NEAR(std::min(std::abs((x + gn.node[0]) / 2), std::abs((x + gn.node[0]) / 2 - 0.6)), 0.0, 1e-12);
+    }
+    if (gn.mirror & 2u) {
+      EXPECT_NEAR(std::min(std::abs((y + gn.node[1]) / 2), std::abs((y + gn.node[1]) / 2 - 0.6)), 0.0, 1e-12);
+    }
   }
   // Wall depth: the deepest ghost layer is at least one support below the floor.
   double ymin = 0;

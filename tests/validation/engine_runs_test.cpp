@@ -203,10 +203,11 @@ TEST(Validation, MartinMoyceFront) {
   std::printf("Martin & Moyce front: RMS %.3f H, mean lead %.3f H over %zu points\n", rms, mean, rt.size());
   // Tolerance: the experiment released the column with a gate, which delays the surge; codes
   // released instantly lead the data (DualSPHysics 5.4 by a mean of 0.14 H, up to 0.21 H). At
-  // H/dx = 40 our front must lead by no more than that family of codes does, plus resolution
-  // error, and must not lag the data on average.
-  EXPECT_LT(rms, 0.25);
-  EXPECT_GT(mean, -0.05);
+  // H/dx = 40 our front may lead by as much as that family of codes does at most (0.2 H), and
+  // must not lag the data on average: a lag would mean too much dissipation or wall friction.
+  EXPECT_LT(rms, 0.2);
+  EXPECT_GE(mean, 0.0);
+  EXPECT_LE(mean, 0.2);
   fs::remove_all(out);
 }
 
