@@ -14,6 +14,7 @@ packages=(
   libsqlite3-dev sqlite3
   libcpp-httplib-dev
   python3-matplotlib python3-numpy python3-h5py
+  nodejs npm chromium
 )
 missing=()
 for p in "${packages[@]}"; do
@@ -25,6 +26,9 @@ if ((${#missing[@]})); then
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
 fi
+# The service's web page (service/web): dependencies from the committed lock file, then the
+# build into service/web/dist (both safe to re-run; npm ci replaces node_modules).
+(cd "$here/service/web" && npm ci --no-audit --no-fund --loglevel=error && npm run build --silent)
 cmake -S "$here" -B "$here/build" -DCMAKE_BUILD_TYPE="${SPH_BUILD_TYPE:-Release}" >/dev/null
 cmake --build "$here/build" -j"$(nproc)"
 echo "setup: built $here/build/bin/sph-engine"

@@ -22,7 +22,8 @@ target_link_libraries(sph_service
   PRIVATE sph_warnings)
 target_compile_features(sph_service PUBLIC cxx_std_20)
 target_compile_options(sph_service PRIVATE -Wconversion)
-target_compile_definitions(sph_service PRIVATE SPH_SERVICE_VERSION="${PROJECT_VERSION}")
+target_compile_definitions(sph_service PRIVATE SPH_SERVICE_VERSION="${PROJECT_VERSION}"
+  SPH_SERVICE_WEB_DIR="${CMAKE_CURRENT_SOURCE_DIR}/web/dist")
 
 add_executable(sph-service main.cpp)
 target_link_libraries(sph-service PRIVATE sph_service sph_warnings)

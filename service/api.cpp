@@ -475,6 +475,38 @@ void get_gauges(ApiContext& ctx, const Request& req, Response& res) {
   send_json(res, 200, {{"id", c->id}, {"names", names}, {"t", t}, {"series", series}});
 }
 
+void get_layout(ApiContext& ctx, const Request& req, Response& res) {
+  auto c = find_case(ctx, req, res);
+  if (!c) return;
+  std::optional<std::int64_t> step;
+  std::optional<double> t;
+  if (!int_param(req, res, "step", 0, INT64_MAX, step)) return;
+  if (!num_param(req, res, "t", t)) return;
+  const Layout l = ctx.store.layout(c->id, step, t);
+  json ranks = json::array();
+  int dim = 0;
+  for (const auto& r : l.ranks) {
+    json b = nullptr;
+    if (r.dim > 0) {
+      dim = std::max(dim, r.dim);
+      json lo = json::array(), hi = json::array();
+      for (std::size_t k = 0; k < static_cast<std::size_t>(r.dim); ++k) {
+        lo.push_back(r.bmin[k]);
+        hi.push_back(r.bmax[k]);
+      }
+      b = {{"min", lo}, {"max", hi}};
+    }
+    ranks.push_back({{"rank", r.rank}, {"bounds", b}, {"n_fluid", r.n_fluid}, {"n_total", r.n_total()}});
+  }
+  send_json(res, 200,
+            {{"id", c->id},
+             {"state", to_string(c->state)},
+             {"step", l.found ? json(l.step) : json(nullptr)},
+             {"t", l.found ? json(l.t) : json(nullptr)},
+             {"dim", dim},
+             {"ranks", ranks}});
+}
+
 void list_artifacts(ApiContext& ctx, const Request& req, Response& res) {
   auto c = find_case(ctx, req, res);
   if (!c) return;
@@ -548,7 +580,55 @@ void get_artifact(ApiContext& ctx, const Request& req, Response& res) {
       [file](bool) { ::close(*file); });
 }
 
+void send_static(Response& res, const std::filesystem::path& file, const std::string& type) {
+  auto body = read_file(file);
+  if (!body) {
+    problem(res, 404, "page-not-built", "the web page is not built",
+            "no " + file.string() + "; run `npm ci && npm run build` in service/web");
+    return;
+  }
+  res.status = 200;
+  res.set_header("Cache-Control", "no-cache");
+  res.set_header("X-Content-Type-Options", "nosniff");
+  res.set_header("Content-Security-Policy",
+                 "default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; "
+                 "img-src 'self' data: blob:; connect-src 'self'; object-src 'none'; "
+                 "base-uri 'none'; frame-ancestors 'none'");
+  res.set_content(*body, type);
+}
+
+std::string static_type(const std::string& name) {
+  auto ends = [&](const std::string& s) {
+    return name.size() >= s.size() && name.compare(name.size() - s.size(), s.size(), s) == 0;
+  };
+  if (ends(".js") || ends(".mjs")) return "text/javascript; charset=utf-8";
+  if (ends(".css")) return "text/css; charset=utf-8";
+  if (ends(".json")) return "application/json";
+  if (ends(".html")) return "text/html; charset=utf-8";
+  if (ends(".png")) return "image/png";
+  if (ends(".svg")) return "image/svg+xml";
+  return "application/octet-stream";
+}
+
 }  // namespace
+
+void register_web(httplib::Server& srv, const std::filesystem::path& web_dir) {
+  // The page holds no data, so it is served without the token; every /api/v1 call it makes
+  // sends the bearer token the user typed in. /cases/{id} is the same page (client routing).
+  auto index = [web_dir](const Request&, Response& res) {
+    send_static(res, web_dir / "index.html", "text/html; charset=utf-8");
+  };
+  srv.Get("/", index);
+  srv.Get(R"(/cases/(\d+))", index);
+  srv.Get(R"(/assets/([A-Za-z0-9][A-Za-z0-9._-]{0,200}))", [web_dir](const Request& req, Response& res) {
+    const std::string name = req.matches[1];
+    if (name.find("..") != std::string::npos) {
+      problem(res, 404, "not-found", "not found");
+      return;
+    }
+    send_static(res, web_dir / "assets" / name, static_type(name));
+  });
+}
 
 json case_json(const CaseRecord& c, bool full) {
   json j = {{"id", c.id},
@@ -577,7 +657,8 @@ json case_json(const CaseRecord& c, bool full) {
     const std::string base = case_path(c.id);
     j["links"] = {{"heatmap", base + "/heatmap"},   {"steps", base + "/steps"},
                   {"summary", base + "/summary"},   {"gauges", base + "/gauges"},
-                  {"artifacts", base + "/artifacts"}, {"cancel", base + "/cancel"}};
+                  {"layout", base + "/layout"},     {"artifacts", base + "/artifacts"},
+                  {"cancel", base + "/cancel"}};
   }
   return j;
 }
@@ -677,6 +758,7 @@ void register_api(httplib::Server& srv, ApiContext& ctx) {
   srv.Get(R"(/api/v1/cases/(\d+)/steps)", [&ctx](const Request& req, Response& res) { get_steps(ctx, req, res); });
   srv.Get(R"(/api/v1/cases/(\d+)/summary)", [&ctx](const Request& req, Response& res) { get_summary(ctx, req, res); });
   srv.Get(R"(/api/v1/cases/(\d+)/gauges)", [&ctx](const Request& req, Response& res) { get_gauges(ctx, req, res); });
+  srv.Get(R"(/api/v1/cases/(\d+)/layout)", [&ctx](const Request& req, Response& res) { get_layout(ctx, req, res); });
   srv.Get(R"(/api/v1/cases/(\d+)/artifacts)", [&ctx](const Request& req, Response& res) { list_artifacts(ctx, req, res); });
   srv.Get(R"(/api/v1/cases/(\d+)/artifacts/(.+))", [&ctx](const Request& req, Response& res) { get_artifact(ctx, req, res); });
 }

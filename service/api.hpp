@@ -2,6 +2,7 @@
 // work is in Store (queries) and RunQueue (submit, cancel).
 #pragma once
 
+#include <filesystem>
 #include <string>
 
 #include "config.hpp"
@@ -23,6 +24,9 @@ struct ApiContext {
 
 // Installs routes, the bearer-token check, problem+json error answers and the body limit.
 void register_api(httplib::Server& server, ApiContext& ctx);
+
+// GET /, GET /cases/{id} (index.html) and GET /assets/NAME from `web_dir`, without the token.
+void register_web(httplib::Server& server, const std::filesystem::path& web_dir);
 
 // The JSON form of a case (`full`: with summary and stderr tail, as GET /cases/{id}).
 nlohmann::json case_json(const CaseRecord& c, bool full);

@@ -8,6 +8,7 @@
 
 #include <cerrno>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <chrono>
 #include <stdexcept>
@@ -76,6 +77,9 @@ Service::Service(ServiceConfig cfg) : cfg_(std::move(cfg)) {
   http_->set_read_timeout(10, 0);
   http_->set_write_timeout(30, 0);
   register_api(*http_, *ctx_);
+  // The web page (service/web, built by npm): SPH_SERVICE_WEB_DIR overrides the built-in path.
+  const char* web = std::getenv("SPH_SERVICE_WEB_DIR");
+  register_web(*http_, web && *web ? std::filesystem::path(web) : std::filesystem::path(SPH_SERVICE_WEB_DIR));
 }
 
 Service::~Service() { stop(); }

@@ -920,6 +920,81 @@ TelemetryTotals Store::totals(std::int64_t case_id) {
   });
 }
 
+Layout Store::layout(std::int64_t case_id, std::optional<std::int64_t> step,
+                     std::optional<double> t) {
+  return read([&](sql::Connection& db) {
+    Layout out;
+    // Candidates on either side of the target (index range scans), then the nearer one.
+    std::optional<std::int64_t> best;
+    double best_d = 0;
+    auto consider = [&](sql::Stmt& s, double target, int key_col) {
+      if (s.step()) {
+        const double d = std::abs(s.f64(key_col) - target);
+        if (!best || d < best_d) {
+          best = s.i64(0);
+          best_d = d;
+        }
+      }
+      s.reset();
+    };
+    if (step) {
+      const auto target = static_cast<double>(*step);
+      auto lo = db.prepare(
+          "SELECT step, step FROM steps WHERE case_id = ? AND step <= ? ORDER BY step DESC LIMIT 1");
+      lo.bind(1, case_id).bind(2, *step);
+      consider(lo, target, 1);
+      auto hi = db.prepare(
+          "SELECT step, step FROM steps WHERE case_id = ? AND step >= ? ORDER BY step ASC LIMIT 1");
+      hi.bind(1, case_id).bind(2, *step);
+      consider(hi, target, 1);
+    } else if (t) {
+      auto lo = db.prepare(
+          "SELECT step, t FROM steps WHERE case_id = ? AND t <= ? ORDER BY t DESC LIMIT 1");
+      lo.bind(1, case_id).bind(2, *t);
+      consider(lo, *t, 1);
+      auto hi = db.prepare(
+          "SELECT step, t FROM steps WHERE case_id = ? AND t >= ? ORDER BY t ASC LIMIT 1");
+      hi.bind(1, case_id).bind(2, *t);
+      consider(hi, *t, 1);
+    } else {
+      auto last = db.prepare("SELECT MAX(step) FROM steps WHERE case_id = ?");
+      last.bind(1, case_id);
+      if (last.step() && !last.is_null(0)) best = last.i64(0);
+      last.reset();
+    }
+    if (!best) return out;
+    auto st = db.prepare("SELECT t FROM steps WHERE case_id = ? AND step = ?");
+    st.bind(1, case_id).bind(2, *best);
+    if (!st.step()) return out;
+    out.found = true;
+    out.step = *best;
+    out.t = st.f64(0);
+    st.reset();
+    auto r = db.prepare(
+        "SELECT rank, n_fluid, n_wall, n_interp, n_halo, bmin_x, bmin_y, bmin_z, bmax_x, bmax_y, "
+        "bmax_z FROM telemetry WHERE case_id = ? AND step = ? ORDER BY rank");
+    r.bind(1, case_id).bind(2, *best);
+    while (r.step()) {
+      RankSample x;
+      x.rank = r.i32(0);
+      x.n_fluid = r.i64(1);
+      x.n_wall = r.i64(2);
+      x.n_interp = r.i64(3);
+      x.n_halo = r.i64(4);
+      if (!r.is_null(5) && !r.is_null(6) && !r.is_null(8) && !r.is_null(9)) {
+        x.dim = (r.is_null(7) || r.is_null(10)) ? 2 : 3;
+        for (int k = 0; k < x.dim; ++k) {
+          x.bmin[static_cast<std::size_t>(k)] = r.f64(5 + k);
+          x.bmax[static_cast<std::size_t>(k)] = r.f64(8 + k);
+        }
+      }
+      out.ranks.push_back(x);
+    }
+    r.reset();
+    return out;
+  });
+}
+
 std::string Store::integrity_check() {
   return read([&](sql::Connection& db) {
     auto s = db.prepare("PRAGMA integrity_check");

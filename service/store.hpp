@@ -138,6 +138,14 @@ struct TelemetryTotals {
   std::vector<RankTotals> per_rank;
 };
 
+// Each rank's subdomain bounds at one stored step (GET /cases/{id}/layout).
+struct Layout {
+  bool found = false;  // false: no telemetry step stored yet
+  std::int64_t step = 0;
+  double t = 0;
+  std::vector<RankSample> ranks;  // dim == 0 where the step carried no bounds for that rank
+};
+
 struct NewCase {
   std::string name;
   int ranks = 1;
@@ -214,6 +222,8 @@ class Store {
   Heatmap heatmap(std::int64_t case_id, Metric metric, const RangeQuery& q);
   StepSeries step_series(std::int64_t case_id, const RangeQuery& q);
   TelemetryTotals totals(std::int64_t case_id);
+  // The stored step nearest to `step` (or else nearest to sim time `t`, or else the last one).
+  Layout layout(std::int64_t case_id, std::optional<std::int64_t> step, std::optional<double> t);
 
   // "ok" when PRAGMA integrity_check passes, else its first message.
   std::string integrity_check();

@@ -2,6 +2,9 @@
 // request must get its documented problem+json answer and leave the service up.
 #include <sys/stat.h>
 
+#include <cstdlib>
+#include <fstream>
+
 #include "support.hpp"
 
 namespace svc_test {
@@ -67,6 +70,61 @@ TEST_F(ServiceApi, HealthNeedsNoTokenEverythingElseDoes) {
   r = c->Get("/api/v1/cases");
   ASSERT_TRUE(r);
   EXPECT_EQ(r->status, 200);
+}
+
+TEST(ServiceWeb, PageAndAssetsNeedNoTokenTheApiStillDoes) {
+  TempDir web;
+  fs::create_directories(web.path / "assets");
+  std::ofstream(web.path / "index.html") << "<!doctype html><title>page</title>";
+  std::ofstream(web.path / "assets" / "app.js") << "export const x = 1;";
+  ::setenv("SPH_SERVICE_WEB_DIR", web.path.c_str(), 1);
+  TestService svc;
+  ::unsetenv("SPH_SERVICE_WEB_DIR");
+  auto anon = svc.client(false);
+  for (const char* path : {"/", "/cases/12"}) {
+    auto r = anon->Get(path);
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 200) << path;
+    EXPECT_EQ(r->body, "<!doctype html><title>page</title>");
+    EXPECT_EQ(r->get_header_value("Content-Type"), "text/html; charset=utf-8");
+  }
+  auto js = anon->Get("/assets/app.js");
+  ASSERT_TRUE(js);
+  EXPECT_EQ(js->status, 200);
+  EXPECT_EQ(js->get_header_value("Content-Type"), "text/javascript; charset=utf-8");
+  for (const char* path : {"/assets/missing.js", "/assets/..%2Findex.html", "/assets/a/../../x",
+                           "/cases/abc"}) {
+    auto r = anon->Get(path);
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 404) << path;
+  }
+  auto layout = anon->Get("/api/v1/cases/1/layout");
+  ASSERT_TRUE(layout);
+  EXPECT_EQ(layout->status, 401);
+}
+
+TEST_F(ServiceApi, LayoutAnswersNullsBeforeTelemetryAndRejectsBadParameters) {
+  auto r = c->Post("/api/v1/cases", json{{"case", tiny_case()}}.dump(), "application/json");
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->status, 201);
+  const auto id = body_json(r)["id"].get<int>();
+  // Queued behind nothing it may start at once, but no telemetry is stored before ingest: either
+  // way the answer has the documented shape.
+  auto l = c->Get("/api/v1/cases/" + std::to_string(id) + "/layout?step=0");
+  ASSERT_TRUE(l);
+  EXPECT_EQ(l->status, 200);
+  const auto j = body_json(l);
+  EXPECT_EQ(j["id"], id);
+  EXPECT_TRUE(j["ranks"].is_array());
+  EXPECT_TRUE(j["step"].is_null() || j["step"].is_number_integer());
+  for (const char* q : {"?step=-1", "?step=x", "?t=nan", "?t="}) {
+    auto bad = c->Get("/api/v1/cases/" + std::to_string(id) + "/layout" + q);
+    ASSERT_TRUE(bad);
+    EXPECT_EQ(bad->status, 400) << q;
+  }
+  auto missing = c->Get("/api/v1/cases/999/layout");
+  ASSERT_TRUE(missing);
+  EXPECT_EQ(missing->status, 404);
 }
 
 TEST_F(ServiceApi, GeneratedTokenFileIsPrivate) {

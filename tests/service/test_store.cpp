@@ -216,6 +216,36 @@ TEST(ServiceStore, TotalsAndStepSeries) {
   EXPECT_EQ(s.step_end.back(), all.back().step);
 }
 
+TEST(ServiceStore, LayoutIsTheNearestStoredStep) {
+  TempDir dir;
+  const int R = 3;
+  const auto all = synthetic(R, 50, 4, 11);  // steps 5, 9, 13, ...; t = 1e-3 step
+  Store store(dir.path / "db.sqlite");
+  const auto id = add_case(store, R);
+  EXPECT_FALSE(store.layout(id, std::nullopt, std::nullopt).found);
+  store.append_telemetry(id, R, all);
+  const auto last = store.layout(id, std::nullopt, std::nullopt);
+  ASSERT_TRUE(last.found);
+  EXPECT_EQ(last.step, all.back().step);
+  ASSERT_EQ(last.ranks.size(), 3u);
+  for (int r = 0; r < R; ++r) {
+    const auto& x = last.ranks[static_cast<std::size_t>(r)];
+    EXPECT_EQ(x.rank, r);
+    EXPECT_EQ(x.dim, 2);
+    EXPECT_DOUBLE_EQ(x.bmax[0], 1.0 * r + 1);
+    EXPECT_DOUBLE_EQ(x.bmax[1], 1.0);
+    EXPECT_EQ(x.n_fluid, all.back().ranks[static_cast<std::size_t>(r)].n_fluid);
+  }
+  EXPECT_EQ(store.layout(id, 0, std::nullopt).step, 5);
+  EXPECT_EQ(store.layout(id, 10, std::nullopt).step, 9);
+  EXPECT_EQ(store.layout(id, 12, std::nullopt).step, 13);
+  EXPECT_EQ(store.layout(id, 100000, std::nullopt).step, all.back().step);
+  const auto at = store.layout(id, std::nullopt, 0.0168);  // steps 13 (0.013) and 17 (0.017)
+  EXPECT_EQ(at.step, 17);
+  EXPECT_DOUBLE_EQ(at.t, 0.017);
+  EXPECT_EQ(store.layout(id, std::nullopt, -1.0).step, 5);
+}
+
 TEST(ServiceStore, ParsesTelemetryLines) {
   const std::string good =
       R"({"step": 12, "t": 0.0123, "dt": 1.0e-4, "wall_time": 0.0051, "ranks": [)"
