@@ -14,12 +14,15 @@ packages=(
   libsqlite3-dev sqlite3
   libcpp-httplib-dev
   python3-matplotlib python3-numpy python3-h5py
-  nodejs npm chromium
+  chromium
 )
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
+# Node.js and npm for the web page: Debian's packages unless a node with npm is already installed
+# (a machine's own Node.js build bundles npm and conflicts with Debian's npm package).
+command -v node >/dev/null && command -v npm >/dev/null || missing+=(nodejs npm)
 if ((${#missing[@]})); then
   echo "setup: installing ${missing[*]}"
   SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO=sudo
