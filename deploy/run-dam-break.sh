@@ -34,6 +34,7 @@ else
   id=$(grep -o '/api/v1/cases/[0-9]*' "$log" | head -1 | grep -o '[0-9]*$')
   rm -f "$log"
   out="$data/cases/$id"
+  echo "the case's page: http://$listen/cases/$id  (enter the token from $data/token once)"
   echo "the service is still running: stop it with  pkill -f 'sph-service --data $data'"
 fi
 echo "results in $out: summary.json, gauges.csv, telemetry.ndjson, particles_*.h5 (open particles.xdmf in ParaView)"

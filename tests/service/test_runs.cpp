@@ -152,7 +152,9 @@ TEST(ServiceRuns, EngineThatCannotStartFailsTheCase) {
 }
 
 TEST(ServiceRuns, CancelSendsTermAndLeavesNoProcess) {
-  TestService svc;
+  // A grace period long enough that TERM, not KILL, ends the run even on a loaded machine
+  // (mpirun forwards TERM to its ranks and waits for them).
+  TestService svc(Options{.kill_grace_s = 15.0});
   auto c = svc.client();
   const auto id = submit(*c, tiny_case("fake:steps=2000,sleep=0.05"), 2);
   auto running = wait_case(*c, id, [](const json& j) {
