@@ -9,7 +9,7 @@ set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
 option(SPH_SANITIZE "Sanitizer to build with (address, undefined, ...)" "")
 option(SPH_WITH_SERVICE "Build the HTTP service" ON)
-option(SPH_NATIVE "Tune for the build machine (-march=native)" OFF)
+option(SPH_NATIVE "Tune for the build machine (-march=native): an HPC build runs where it is built" ON)
 
 find_package(MPI REQUIRED COMPONENTS CXX)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
