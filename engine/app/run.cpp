@@ -13,6 +13,7 @@
 #include <mpi.h>
 
 #include "app/gauges.hpp"
+#include "balance/balancer.hpp"
 #include "comm/exchange.hpp"
 #include "io/snapshot.hpp"
 #include "physics/solver.hpp"
@@ -136,7 +137,50 @@ class Runner {
     if (ranks_ > 1) {
       exchange_.emplace(MPI_COMM_WORLD, std::move(dec), halo, solver_.lattice().cell);
       solver_.attach(&*exchange_);
+      rules_ = {solver_.params().dx, halo, cfg.lb_tolerance, true};
+      if (cfg.lb_initial) initial_balance();
+      rules_.sum_columns = cfg.lb_measure == "particles";
     }
+  }
+
+  // The load of this rank by the case's measure: calculation particles N_f + N_w + N_in + N_ip
+  // (seed eq. 12), or the SPH time of the last step (eqs. 13-14), as wall or CPU time.
+  double local_load(const std::string& measure, double sph_s, double cpu_s) const {
+    if (measure == "time") return sph_s;
+    if (measure == "cpu_time") return cpu_s;
+    return static_cast<double>(solver_.fluid_index().size() + 2 * solver_.ghost_index().size() +
+                               exchange_->halo_count());
+  }
+
+  std::vector<double> all_loads(double mine) const {
+    std::vector<double> all(static_cast<std::size_t>(ranks_));
+    MPI_Allgather(&mine, 1, MPI_DOUBLE, all.data(), 1, MPI_DOUBLE, MPI_COMM_WORLD);
+    return all;
+  }
+
+  // Before the first step: boundary iterations without advancing the physics, by particle count,
+  // until E_max < e_d (at most 1000).
+  void initial_balance() {
+    for (initial_iterations_ = 0; initial_iterations_ < 1000; ++initial_iterations_) {
+      const auto loads = all_loads(local_load("particles", 0, 0));
+      initial_e_max_ = balance::imbalance(loads);
+      if (initial_e_max_ < cfg_.lb_tolerance) break;
+      comm::Decomposition<D> dec = exchange_->decomposition();
+      if (!balance::rebalance(dec, loads, rules_)) break;
+      exchange_->set_decomposition(dec);
+      solver_.reshuffle();
+    }
+  }
+
+  // Every load_balance.interval steps: measure, record E_max, move boundaries. Returns seconds.
+  double balance_check(double sph_s, double cpu_s) {
+    if (!exchange_ || cfg_.lb_measure == "none" || solver_.steps() % cfg_.lb_interval != 0) return 0.0;
+    const double t0 = MPI_Wtime();
+    const auto loads = all_loads(local_load(cfg_.lb_measure, sph_s, cpu_s));
+    e_max_.push_back(balance::imbalance(loads));
+    comm::Decomposition<D> dec = exchange_->decomposition();
+    if (e_max_.back() > cfg_.lb_tolerance && balance::rebalance(dec, loads, rules_)) exchange_->set_decomposition(dec);
+    return MPI_Wtime() - t0;
   }
 
   int run() {
@@ -189,7 +233,9 @@ class Runner {
       const double dt = solver_.step();
       const double comm_s = (exchange_ ? exchange_->comm_seconds() : 0.0) - c0;
       const double wall_s = MPI_Wtime() - w0;
-      step_record(dt, wall_s - comm_s, thread_cpu_seconds() - cpu0, comm_s, wall_s);
+      const double cpu_s = thread_cpu_seconds() - cpu0;
+      const double lb_s = balance_check(wall_s - comm_s, cpu_s);
+      step_record(dt, wall_s - comm_s, cpu_s, comm_s, lb_s, wall_s + lb_s);
       bad = global_instability();
       if (bad) {
         status = "unstable";
@@ -263,6 +309,26 @@ class Runner {
       s["error"] = m.str();
       std::fprintf(stderr, "sph-engine: numerically unstable: %s\n", m.str().c_str());
     }
+    {
+      // E_max after the initial transient: the first 10 % of the checks are left out.
+      const std::size_t skip = e_max_.size() / 10;
+      double sum = 0, mx = 0;
+      for (std::size_t k = skip; k < e_max_.size(); ++k) {
+        sum += e_max_[k];
+        mx = std::max(mx, e_max_[k]);
+      }
+      const std::size_t n = e_max_.size() - skip;
+      io::json lb;
+      lb["measure"] = cfg_.lb_measure;
+      lb["checks"] = e_max_.size();
+      lb["e_max_mean"] = n ? sum / static_cast<double>(n) : 0.0;
+      lb["e_max_max"] = mx;
+      lb["check_time_share"] = step_total_ > 0 ? lb_total_ / step_total_ : 0.0;
+      lb["critical_path_s"] = critical_path_;
+      lb["initial_iterations"] = initial_iterations_;
+      lb["initial_e_max"] = initial_e_max_;
+      s["load_balance"] = lb;
+    }
     s["resolved_case"] = cfg_.resolved;
     write_json_atomic(opt_.out / "summary.json", s);
     return bad ? exit_unstable : exit_ok;
@@ -323,17 +389,23 @@ class Runner {
   }
 
   // Per-step, per-rank telemetry record, gathered to rank 0 (telemetry.ndjson).
-  void step_record(double dt, double sph_s, double cpu_s, double comm_s, double wall_s) {
+  void step_record(double dt, double sph_s, double cpu_s, double comm_s, double lb_s, double wall_s) {
     sph_total_ += sph_s;
     cpu_total_ += cpu_s;
     comm_total_ += comm_s;
+    lb_total_ += lb_s;
+    step_total_ += wall_s;
+    // Critical path: Σ over steps of the slowest rank's SPH CPU time.
+    double worst = cpu_s;
+    if (ranks_ > 1) MPI_Allreduce(&cpu_s, &worst, 1, MPI_DOUBLE, MPI_MAX, MPI_COMM_WORLD);
+    critical_path_ += worst;
     if (solver_.steps() % cfg_.telemetry_interval != 0) return;
     constexpr int nrec = 8 + 2 * D;
     double rec[nrec];
     rec[0] = sph_s;
     rec[1] = cpu_s;
     rec[2] = comm_s;
-    rec[3] = 0.0;  // lb_time: no balancer yet
+    rec[3] = lb_s;
     rec[4] = static_cast<double>(solver_.fluid_index().size());
     rec[5] = static_cast<double>(solver_.ghost_index().size());
     rec[6] = rec[5];
@@ -369,7 +441,11 @@ class Runner {
   Solver<D> solver_;
   std::optional<comm::Exchange<D>> exchange_;
   std::ofstream telemetry_;
-  double sph_total_ = 0, cpu_total_ = 0, comm_total_ = 0;
+  double sph_total_ = 0, cpu_total_ = 0, comm_total_ = 0, lb_total_ = 0, step_total_ = 0, critical_path_ = 0;
+  balance::MoveRules rules_;
+  std::vector<double> e_max_;
+  int initial_iterations_ = 0;
+  double initial_e_max_ = 0;
   std::ofstream gauges_;
   std::optional<io::XdmfSeries> xdmf_;
   int snapshots_ = 0;

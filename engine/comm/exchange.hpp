@@ -24,6 +24,13 @@ class Exchange final : public Communicator<D> {
   void refresh(Solver<D>& s, int group) override;
   double max(double v) override;
 
+  // New boundaries (the load balancer's), the same on every rank: neighbours are recomputed; the
+  // particles move at the next redistribute.
+  void set_decomposition(const Decomposition<D>& dec) {
+    dec_ = dec;
+    box_ = dec_.box(rank_);
+    nbrs_ = dec_.neighbours(rank_, halo_);
+  }
   int rank() const { return rank_; }
   const Decomposition<D>& decomposition() const { return dec_; }
   const std::vector<int>& neighbours() const { return nbrs_; }

@@ -827,6 +827,11 @@ double Solver<D>::halo_width() const {
 template <int D>
 void Solver<D>::attach(Communicator<D>* comm) {
   comm_ = comm;
+  reshuffle();
+}
+
+template <int D>
+void Solver<D>::reshuffle() {
   if (!comm_) return;
   comm_->redistribute(*this);
   sort_particles();

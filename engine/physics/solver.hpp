@@ -86,6 +86,8 @@ class Solver {
   // Attach the communication layer: keeps the owned particles, builds halos, and recomputes the
   // ghost values of the initial state.
   void attach(Communicator<D>* comm);
+  // After the subdomain boundaries moved: migrate, rebuild halos and the ghost values now.
+  void reshuffle();
   // Halo width the comm layer must provide: the Verlet radius, and for a ghost the distance to
   // its interpolation node plus the kernel support.
   double halo_width() const;

@@ -38,6 +38,15 @@ sph_identity_test(mpi_identity_3d_auto 3d 3 same)
 sph_identity_test(mpi_identity_3d_mid_fluid 3d 4 same --set decomposition.grid=[2,1,2] --set decomposition.bounds.x=[1.0] --set decomposition.bounds.z=[0.5])
 sph_identity_test(mpi_identity_3d_auto 3d 6 same)
 
+# Dynamic load balancing keeps the invariant: boundaries move, snapshots stay bitwise identical.
+# np2 auto: all the fluid starts in one subdomain; np6: subdomains with no fluid.
+set(SPH_LB --set load_balance.interval=5 --set load_balance.tolerance=0.05)
+sph_identity_test(mpi_lb_particles_2d 2d 2 same ${SPH_LB} --set load_balance.measure=particles)
+sph_identity_test(mpi_lb_particles_initial_2d 2d 4 same ${SPH_LB} --set load_balance.measure=particles --set load_balance.initial=true)
+sph_identity_test(mpi_lb_time_2d 2d 3 same ${SPH_LB} --set load_balance.measure=time)
+sph_identity_test(mpi_lb_cpu_time_2d 2d 6 same ${SPH_LB} --set load_balance.measure=cpu_time --set load_balance.initial=true)
+sph_identity_test(mpi_lb_particles_3d 3d 4 same ${SPH_LB} --set load_balance.measure=particles --set load_balance.initial=true)
+
 # The tests above must be able to fail: each injected fault breaks the invariant.
 sph_identity_test(mpi_fault_missing_corner_neighbour 2d 4 differ --set decomposition.grid=[2,2] --set decomposition.bounds.x=[1.0] --set decomposition.bounds.y=[0.5])
 set_property(TEST mpi_fault_missing_corner_neighbour_np4 APPEND PROPERTY ENVIRONMENT SPH_TEST_FAULT=no_corner)
