@@ -664,7 +664,7 @@ void read_decomposition(Reader& r, ObjectReader& root, const Geometry& g, CaseCo
 void read_load_balance(Reader& r, ObjectReader& root, CaseConfig& cfg) {
   ObjectReader lb = root.object("load_balance", false, "an object");
   if (auto v = r.choice(lb.defaulted("measure", "none"), {"particles", "time", "cpu_time", "none"})) cfg.lb_measure = *v;
-  if (auto v = r.number(lb.defaulted("tolerance", 0.1), kPositive)) cfg.lb_tolerance = *v;
+  if (auto v = r.number(lb.defaulted("tolerance", 0.1), kNonNegative)) cfg.lb_tolerance = *v;  // e_d = 0: balance always (seed §5.1)
   if (auto v = r.integer(lb.defaulted("interval", 10), at_least(1))) cfg.lb_interval = *v;
   if (auto v = r.boolean(lb.defaulted("initial", false))) cfg.lb_initial = *v;
 }

@@ -365,7 +365,7 @@ const BadCase kBadCases[] = {
     {"grid_unknown_word", R"({"decomposition": {"grid": "manual"}})", "/decomposition/grid", R"(got string "manual")"},
     {"lb_measure_unknown", R"({"load_balance": {"measure": "walltime"}})", "/load_balance/measure", R"(got "walltime")"},
     {"lb_interval_zero", R"({"load_balance": {"interval": 0}})", "/load_balance/interval", "expected an integer >= 1, got 0"},
-    {"lb_tolerance_negative", R"({"load_balance": {"tolerance": -0.1}})", "/load_balance/tolerance", "expected a number > 0"},
+    {"lb_tolerance_negative", R"({"load_balance": {"tolerance": -0.1}})", "/load_balance/tolerance", "expected a number >= 0"},
     {"lb_initial_not_bool", R"({"load_balance": {"initial": "no"}})", "/load_balance/initial", "expected a boolean"},
 };
 
