@@ -10,7 +10,6 @@ template <int D>
 Exchange<D>::Exchange(MPI_Comm comm, Decomposition<D> decomposition, double halo_width, double cell)
     : comm_(comm), dec_(std::move(decomposition)), halo_(halo_width) {
   MPI_Comm_rank(comm_, &rank_);
-  box_ = dec_.box(rank_);
   // Fault injection for the tests that prove the invariant tests can fail (never set in runs).
   if (const char* f = std::getenv("SPH_TEST_FAULT")) fault_ = f;
   if (fault_ == "thin_halo") halo_ -= cell;  // one lattice cell too thin

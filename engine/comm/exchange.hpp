@@ -28,7 +28,6 @@ class Exchange final : public Communicator<D> {
   // particles move at the next redistribute.
   void set_decomposition(const Decomposition<D>& dec) {
     dec_ = dec;
-    box_ = dec_.box(rank_);
     nbrs_ = dec_.neighbours(rank_, halo_);
   }
   int rank() const { return rank_; }
@@ -45,7 +44,6 @@ class Exchange final : public Communicator<D> {
   int rank_ = 0;
   Decomposition<D> dec_;
   double halo_ = 0;
-  SubdomainBox<D> box_;
   std::vector<int> nbrs_;
   // Halo plan, in the solver's current storage order: send_[k] lists local particles copied to
   // nbrs_[k]; recv_[k] lists where the copies from nbrs_[k] live, in the order they were sent.

@@ -811,9 +811,7 @@ void Solver<D>::rebuild(const std::vector<std::uint32_t>& keep, const std::vecto
     unpack(group_record, i, &halo[k * rs]);
     owned_[i] = 0;
   }
-  // Work arrays must exist for halo copies too (refresh writes gradients into them).
-  for (int a = 0; a < D; ++a) grad_[a].assign(n, 0.0);
-  lambda_.assign(n, 1.0);
+  // The work arrays (gradients, λ) are sized by the sort that always follows.
 }
 
 template <int D>

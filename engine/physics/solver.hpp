@@ -141,8 +141,7 @@ class Solver {
   const std::vector<double>& density_rate() const { return drho_; }
   const std::array<std::vector<double>, D>& density_gradient() const { return grad_; }
   const std::array<std::vector<double>, D>& shifting_gradient() const { return shift_; }
-  // Test hooks: overwrite fields of the current (sorted) state, then call refresh().
-  std::array<std::vector<double>, D>& mutable_u() { return u_; }
+  // Test hook: overwrite densities of the current (sorted) state, then run a pass.
   std::vector<double>& mutable_rho() { return rho_; }
   void update_pressure();
   // Interpolate the ghost values from the fluid (Marrone 2011 nodes; linear MLS, Shepard fallback).
