@@ -159,7 +159,7 @@ class Runner {
   }
 
   // Before the first step: boundary iterations without advancing the physics, by particle count,
-  // until E_max < e_d (at most 1000).
+  // until E_max < e_d (at most 1000). No particle moves, so every move is one spacing.
   void initial_balance() {
     for (initial_iterations_ = 0; initial_iterations_ < 1000; ++initial_iterations_) {
       const auto loads = all_loads(local_load("particles", 0, 0));
@@ -172,14 +172,30 @@ class Runner {
     }
   }
 
-  // Every load_balance.interval steps: measure, record E_max, move boundaries. Returns seconds.
+  // Every load_balance.interval steps: measure, record E_max, move boundaries by the reference
+  // distances of the particles that crossed since the last check. One allgather carries each
+  // rank's load and its crossings. Returns seconds.
   double balance_check(double sph_s, double cpu_s) {
     if (!exchange_ || cfg_.lb_measure == "none" || solver_.steps() % cfg_.lb_interval != 0) return 0.0;
     const double t0 = MPI_Wtime();
-    const auto loads = all_loads(local_load(cfg_.lb_measure, sph_s, cpu_s));
+    constexpr int w = 1 + 2 * D;
+    std::array<double, w> mine{};
+    mine[0] = local_load(cfg_.lb_measure, sph_s, cpu_s);
+    const auto crossed = exchange_->take_crossings();
+    std::copy(crossed.begin(), crossed.end(), mine.begin() + 1);
+    std::vector<double> all(static_cast<std::size_t>(ranks_ * w));
+    MPI_Allgather(mine.data(), w, MPI_DOUBLE, all.data(), w, MPI_DOUBLE, MPI_COMM_WORLD);
+    std::vector<double> loads(static_cast<std::size_t>(ranks_));
+    balance::Crossings<D> cross;
+    if (cfg_.lb_step == "crossing") cross.resize(static_cast<std::size_t>(ranks_));
+    for (std::size_t r = 0; r < loads.size(); ++r) {
+      loads[r] = all[r * w];
+      if (!cross.empty()) std::copy_n(all.begin() + static_cast<std::ptrdiff_t>(r * w + 1), 2 * D, cross[r].begin());
+    }
     e_max_.push_back(balance::imbalance(loads));
     comm::Decomposition<D> dec = exchange_->decomposition();
-    if (e_max_.back() > cfg_.lb_tolerance && balance::rebalance(dec, loads, rules_)) exchange_->set_decomposition(dec);
+    if (e_max_.back() > cfg_.lb_tolerance && balance::rebalance(dec, loads, rules_, cross))
+      exchange_->set_decomposition(dec);
     return MPI_Wtime() - t0;
   }
 

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <vector>
 
@@ -25,19 +26,28 @@ inline double imbalance(const std::vector<double>& load) {
 }
 
 struct MoveRules {
-  double step = 0;        // reference distance a boundary moves per check (one particle spacing)
+  double step = 0;        // one particle spacing: the move when no particle crossed the boundary
   double min_width = 0;   // no subdomain shrinks below this (the halo width)
   double tolerance = 0.1; // e_d: a boundary moves only when the local imbalance E_i exceeds it
   bool sum_columns = true;  // column load: sum of its subdomains (particles) or their maximum (time)
 };
 
+// The seed's reference distances (§4.2, Fig. 3): per rank and per face of its box, how far past
+// that face the furthest particle that left through it went since the last check (0: none).
+// Face index 2 a + side, side 0 = the low face along axis a, 1 = the high face.
+template <int D>
+using Crossings = std::vector<std::array<double, 2 * D>>;
+
 // Moves boundary b of `bounds` (between cells b-1 and b) towards the more loaded side.
-// Local imbalance E_i = |L_a - L_b| / ((L_a + L_b) / 2) (seed eq. 16).
-inline bool move_boundary(std::vector<double>& bounds, std::size_t b, double la, double lb, const MoveRules& r) {
+// Local imbalance E_i = |L_a - L_b| / ((L_a + L_b) / 2) (seed eq. 16). The move is the reference
+// distance: d_b, the furthest particle that crossed from a into b, when the boundary moves into b
+// (L_a < L_b); d_a, the furthest that crossed into a, when it moves into a; one particle spacing
+// when none crossed.
+inline bool move_boundary(std::vector<double>& bounds, std::size_t b, double la, double lb, double da, double db,
+                          const MoveRules& r) {
   const double avg = 0.5 * (la + lb);
   if (avg <= 0 || std::abs(la - lb) / avg <= r.tolerance) return false;
-  // L_a < L_b: the boundary moves into b (a grows); otherwise into a.
-  const double target = bounds[b] + (la < lb ? r.step : -r.step);
+  const double target = la < lb ? bounds[b] + (db > 0 ? db : r.step) : bounds[b] - (da > 0 ? da : r.step);
   const double lo = bounds[b - 1] + r.min_width, hi = bounds[b + 1] - r.min_width;
   const double v = std::clamp(target, lo, hi);
   if (!(v > lo - 1e-15 && v < hi + 1e-15) || v == bounds[b]) return false;
@@ -45,40 +55,66 @@ inline bool move_boundary(std::vector<double>& bounds, std::size_t b, double la,
   return true;
 }
 
-// One balancing pass: x boundaries between columns first (column loads), then the y boundaries
-// within each column. Returns whether any boundary moved.
+// One balancing pass (seed §4.2): x boundaries between column sets first (column loads), then
+// the y boundaries within each column, then in 3D the z boundaries within each (k, m) stack
+// (balancing along the third axis, the seed's future work). `crossed` may be empty (no particle
+// crossed: every move is one spacing). Returns whether any boundary moved.
 template <int D>
-bool rebalance(comm::Decomposition<D>& dec, const std::vector<double>& load, const MoveRules& r) {
+bool rebalance(comm::Decomposition<D>& dec, const std::vector<double>& load, const MoveRules& r,
+               const Crossings<D>& crossed = {}) {
   const auto grid = dec.grid();
+  auto at = [&](int rank) { return load[static_cast<std::size_t>(rank)]; };
+  auto cross = [&](int rank, int face) {
+    return crossed.empty() ? 0.0 : crossed[static_cast<std::size_t>(rank)][static_cast<std::size_t>(face)];
+  };
+  auto combine = [&](double acc, double v) { return r.sum_columns ? acc + v : std::max(acc, v); };
   bool moved = false;
-  std::vector<double> column(static_cast<std::size_t>(grid[0]), 0.0);
+
+  // Level 1: column sets A and B share x boundaries.
+  const int nk = grid[0];
+  std::vector<double> column(static_cast<std::size_t>(nk), 0.0), lo_out(column), hi_out(column);
   for (int rank = 0; rank < dec.size(); ++rank) {
-    const auto c = dec.coords_of(rank);
-    auto& col = column[static_cast<std::size_t>(c[0])];
-    col = r.sum_columns ? col + load[static_cast<std::size_t>(rank)] : std::max(col, load[static_cast<std::size_t>(rank)]);
+    const auto k = static_cast<std::size_t>(dec.coords_of(rank)[0]);
+    column[k] = combine(column[k], at(rank));
+    lo_out[k] = std::max(lo_out[k], cross(rank, 0));
+    hi_out[k] = std::max(hi_out[k], cross(rank, 1));
   }
   auto& xb = dec.x_bounds();
-  for (int k = 1; k < grid[0]; ++k)
-    moved |= move_boundary(xb, static_cast<std::size_t>(k), column[static_cast<std::size_t>(k - 1)],
-                           column[static_cast<std::size_t>(k)], r);
-  for (int k = 0; k < grid[0]; ++k) {
+  for (std::size_t k = 1; k < static_cast<std::size_t>(nk); ++k)
+    moved |= move_boundary(xb, k, column[k - 1], column[k], lo_out[k], hi_out[k - 1], r);
+
+  // Level 2: y boundaries within each column; in 3D a (k, m) stack's load combines its z subdomains.
+  const int nz = D == 3 ? grid[D - 1] : 1;
+  for (int k = 0; k < nk; ++k) {
     auto& yb = dec.y_bounds(k);
     for (int m = 1; m < grid[1]; ++m) {
       std::array<int, D> ca{}, cb{};
       ca[0] = cb[0] = k;
       ca[1] = m - 1;
       cb[1] = m;
-      double la = 0, lb = 0;
-      // In 3D a (k, m) stack's load is summed (or maxed) over its z subdomains.
-      const int nz = D == 3 ? grid[D - 1] : 1;
+      double la = 0, lb = 0, da = 0, db = 0;
       for (int n = 0; n < nz; ++n) {
         if constexpr (D == 3) ca[2] = cb[2] = n;
-        const double a = load[static_cast<std::size_t>(dec.rank_of(ca))], b = load[static_cast<std::size_t>(dec.rank_of(cb))];
-        la = r.sum_columns ? la + a : std::max(la, a);
-        lb = r.sum_columns ? lb + b : std::max(lb, b);
+        const int ra = dec.rank_of(ca), rb = dec.rank_of(cb);
+        la = combine(la, at(ra));
+        lb = combine(lb, at(rb));
+        da = std::max(da, cross(rb, 2));
+        db = std::max(db, cross(ra, 3));
       }
-      moved |= move_boundary(yb, static_cast<std::size_t>(m), la, lb, r);
+      moved |= move_boundary(yb, static_cast<std::size_t>(m), la, lb, da, db, r);
     }
+  }
+
+  // Level 3 (3D): z boundaries within each (k, m) stack, between single subdomains.
+  if constexpr (D == 3) {
+    for (int k = 0; k < nk; ++k)
+      for (int m = 0; m < grid[1]; ++m) {
+        auto& zb = dec.z_bounds(k * grid[1] + m);
+        for (int n = 1; n < grid[2]; ++n) {
+          const int ra = dec.rank_of({k, m, n - 1}), rb = dec.rank_of({k, m, n});
+          moved |= move_boundary(zb, static_cast<std::size_t>(n), at(ra), at(rb), cross(rb, 4), cross(ra, 5), r);
+        }
+      }
   }
   return moved;
 }

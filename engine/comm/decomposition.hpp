@@ -131,6 +131,8 @@ class Decomposition {
   // Mutable boundaries for the load balancer: x shared by all columns, y per column, z per stack.
   std::vector<double>& x_bounds() { return x_; }
   std::vector<double>& y_bounds(int column) { return y_[static_cast<std::size_t>(column)]; }
+  // 3D: the z boundaries of the (k, m) stack, stack = k M + m.
+  std::vector<double>& z_bounds(int stack) { return z_[static_cast<std::size_t>(stack)]; }
 
  private:
   static int find(const std::vector<double>& b, double v) {

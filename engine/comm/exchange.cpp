@@ -1,5 +1,6 @@
 #include "comm/exchange.hpp"
 
+#include <algorithm>
 #include <cstdlib>
 #include <sstream>
 #include <stdexcept>
@@ -66,6 +67,9 @@ void Exchange<D>::redistribute(Solver<D>& s) {
   // Migration: owned particles that left this subdomain go to the adjacent one that holds them.
   std::vector<std::uint32_t> keep;
   std::vector<std::vector<double>> out(nn);
+  const SubdomainBox<D> mine = dec_.box(rank_);
+  const bool count_flow = !initial_ && !moved_;
+  moved_ = false;
   for (std::size_t i = 0; i < s.size(); ++i) {
     if (!s.owned(i)) continue;  // old halo copies are dropped
     double pos[D];
@@ -91,6 +95,13 @@ void Exchange<D>::redistribute(Solver<D>& s) {
       fault_.clear();  // lose exactly one particle
       continue;
     }
+    if (count_flow)
+      for (int a = 0; a < D; ++a) {
+        auto& lo = crossed_[static_cast<std::size_t>(2 * a)];
+        auto& hi = crossed_[static_cast<std::size_t>(2 * a + 1)];
+        if (pos[a] < mine.lo[a]) lo = std::max(lo, mine.lo[a] - pos[a]);
+        if (pos[a] >= mine.hi[a]) hi = std::max(hi, pos[a] - mine.hi[a]);
+      }
     const std::size_t at = out[k].size();
     out[k].resize(at + rs);
     s.pack(Solver<D>::group_record, i, &out[k][at]);

@@ -2,6 +2,7 @@
 // reductions the run needs. Only ranks whose subdomains are adjacent exchange messages.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -29,6 +30,15 @@ class Exchange final : public Communicator<D> {
   void set_decomposition(const Decomposition<D>& dec) {
     dec_ = dec;
     nbrs_ = dec_.neighbours(rank_, halo_);
+    moved_ = true;
+  }
+  // The furthest distance past each face of this rank's box (index 2 axis + side, side 1 = high)
+  // reached by a particle that migrated out through it since the last call; 0 where none did.
+  // Migrations caused by a boundary move are not flow and are not counted.
+  std::array<double, 2 * D> take_crossings() {
+    const auto c = crossed_;
+    crossed_.fill(0.0);
+    return c;
   }
   int rank() const { return rank_; }
   const Decomposition<D>& decomposition() const { return dec_; }
@@ -50,6 +60,8 @@ class Exchange final : public Communicator<D> {
   std::vector<std::vector<std::uint32_t>> send_, recv_;
   double comm_seconds_ = 0;
   bool initial_ = true;
+  bool moved_ = false;                  // boundaries moved since the last redistribute
+  std::array<double, 2 * D> crossed_{};  // see take_crossings()
   std::string fault_;  // SPH_TEST_FAULT: no_corner | thin_halo | lose_migrant | jump (tests only)
 };
 

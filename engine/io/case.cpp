@@ -667,6 +667,7 @@ void read_load_balance(Reader& r, ObjectReader& root, CaseConfig& cfg) {
   if (auto v = r.number(lb.defaulted("tolerance", 0.1), kNonNegative)) cfg.lb_tolerance = *v;  // e_d = 0: balance always (seed §5.1)
   if (auto v = r.integer(lb.defaulted("interval", 10), at_least(1))) cfg.lb_interval = *v;
   if (auto v = r.boolean(lb.defaulted("initial", false))) cfg.lb_initial = *v;
+  if (auto v = r.choice(lb.defaulted("step", "crossing"), {"crossing", "spacing"})) cfg.lb_step = *v;
 }
 
 void read_telemetry(Reader& r, ObjectReader& root, CaseConfig& cfg) {

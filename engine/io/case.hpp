@@ -88,6 +88,7 @@ struct CaseConfig {
   double lb_tolerance = 0.1;
   int lb_interval = 10;
   bool lb_initial = false;
+  std::string lb_step = "crossing";  // "crossing" (seed d_a/d_b, spacing when none crosses) | "spacing"
 
   // telemetry
   int telemetry_interval = 1;

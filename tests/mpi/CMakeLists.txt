@@ -47,6 +47,28 @@ sph_identity_test(mpi_lb_time_2d 2d 3 same ${SPH_LB} --set load_balance.measure=
 sph_identity_test(mpi_lb_cpu_time_2d 2d 6 same ${SPH_LB} --set load_balance.measure=cpu_time --set load_balance.initial=true)
 sph_identity_test(mpi_lb_particles_3d 3d 4 same ${SPH_LB} --set load_balance.measure=particles --set load_balance.initial=true)
 
+# 3D with balancing along all three axes (x columns, y within columns, z within stacks). At this
+# spacing the z subdomains are already thinner than the halo width, so the z level must hold them
+# (the unit tests move z boundaries); x and y boundaries move.
+sph_identity_test(mpi_lb_xyz_3d 3d 8 same ${SPH_LB} --set load_balance.measure=particles --set decomposition.grid=[2,2,2] --set decomposition.bounds.z=[0.3])
+
+# Fluid leaving a column entirely: gravity along +x carries a free block out of the first column
+# (x < 0.6) while the balancer checks rarely, so that column runs with no fluid for hundreds of
+# steps. The run must stay identical to one rank, and the column must really have emptied.
+set(SPH_SETS_sideways ${SPH_SETS_2d} --set time.end=0.5 --set output.snapshot_interval=0.25 --set gravity=[9.81,0]
+    --set fluid_blocks.0.min.0=0.3 --set fluid_blocks.0.max.0=1.3)
+add_test(NAME mpi_reference_sideways_np1
+         COMMAND $<TARGET_FILE:sph-engine> run ${SPH_CASES}/dam_break_2d.json --out ${CMAKE_CURRENT_BINARY_DIR}/ref_sideways --quiet ${SPH_SETS_sideways})
+set_tests_properties(mpi_reference_sideways_np1 PROPERTIES LABELS mpi FIXTURES_SETUP ref_sideways TIMEOUT 300)
+set(out_sideways ${CMAKE_CURRENT_BINARY_DIR}/mpi_lb_column_empties_np3)
+add_test(NAME mpi_lb_column_empties_np3
+         COMMAND bash -c "\"$0\" \"$@\" && python3 -c 'import json,sys; r=[json.loads(l) for l in open(sys.argv[1])]; e=sum(1 for s in r if s[\"ranks\"][0][\"n_fluid\"]==0); print(e, \"steps with column 0 empty\"); sys.exit(0 if e>100 and r[0][\"ranks\"][0][\"n_fluid\"]>0 else 1)' ${out_sideways}/telemetry.ndjson"
+                 ${SPH_IDENTITY} 3 ${SPH_CASES}/dam_break_2d.json ${CMAKE_CURRENT_BINARY_DIR}/ref_sideways ${out_sideways} ${SPH_SETS_sideways}
+                 --set decomposition.grid=[3,1] --set decomposition.bounds.x=[0.6,2.6] --set load_balance.measure=particles
+                 --set load_balance.interval=200 --set load_balance.tolerance=0.05)
+set_tests_properties(mpi_lb_column_empties_np3 PROPERTIES LABELS mpi FIXTURES_REQUIRED ref_sideways TIMEOUT 400
+  ENVIRONMENT "ENGINE=$<TARGET_FILE:sph-engine>;MPIRUN=${SPH_MPIRUN_STR};EXPECT=same")
+
 # The tests above must be able to fail: each injected fault breaks the invariant.
 sph_identity_test(mpi_fault_missing_corner_neighbour 2d 4 differ --set decomposition.grid=[2,2] --set decomposition.bounds.x=[1.0] --set decomposition.bounds.y=[0.5])
 set_property(TEST mpi_fault_missing_corner_neighbour_np4 APPEND PROPERTY ENVIRONMENT SPH_TEST_FAULT=no_corner)

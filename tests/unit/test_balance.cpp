@@ -50,4 +50,53 @@ TEST(Balance, EmptySubdomainsAndAllLoadInOne3D) {
   EXPECT_DOUBLE_EQ(dec.y_bounds(0)[1], 1.0);  // column 0 is empty on both sides: no move
 }
 
+TEST(Balance, BoundariesMoveByTheFurthestCrossingParticleElseOneSpacing) {
+  const MoveRules rules{0.1, 0.2, 0.05, true};
+  // Subdomain 1 (the upper x column) is loaded: the boundary moves into it, by d_b, how far the
+  // furthest particle that crossed from 0 into 1 went (rank 0's high x face).
+  sph::balance::Crossings<2> crossed(2);
+  crossed[0][1] = 0.037;  // rank 0, high x face
+  crossed[1][0] = 0.5;    // rank 1, low x face: inflow into rank 0, used only when moving into 0
+  Decomposition<2> dec({2, 1}, {0, 0}, {2, 1});
+  EXPECT_TRUE(rebalance(dec, {1, 3}, rules, crossed));
+  EXPECT_DOUBLE_EQ(dec.x_bounds()[1], 1.037);
+  // The other way: into subdomain 0 by d_a = 0.5.
+  EXPECT_TRUE(rebalance(dec, {3, 1}, rules, crossed));
+  EXPECT_DOUBLE_EQ(dec.x_bounds()[1], 0.537);
+  // No particle crossed: one spacing.
+  EXPECT_TRUE(rebalance(dec, {3, 1}, rules, sph::balance::Crossings<2>(2)));
+  EXPECT_DOUBLE_EQ(dec.x_bounds()[1], 0.437);
+  // A reference distance never shrinks a subdomain below the halo width.
+  crossed[1][0] = 5.0;
+  EXPECT_TRUE(rebalance(dec, {3, 1}, rules, crossed));
+  EXPECT_DOUBLE_EQ(dec.x_bounds()[1], 0.2);
+}
+
+TEST(Balance, ThirdLevelBalancesAlongZWithinEachStack) {
+  // 1 x 1 x 3: only z boundaries exist. The top subdomain is loaded.
+  Decomposition<3> dec({1, 1, 3}, {0, 0, 0}, {1, 1, 3});
+  const MoveRules rules{0.1, 0.3, 0.05, true};
+  for (int it = 0; it < 50; ++it) rebalance(dec, {1, 1, 10}, rules);
+  auto& zb = dec.z_bounds(0);
+  EXPECT_NEAR(zb[2], 3.0 - 0.3, 1e-12);  // the loaded top subdomain shrank to the halo width
+  EXPECT_GE(zb[2] - zb[1], 0.3 - 1e-12);
+  // 2 x 1 x 2: each stack balances its own z boundary; x moves between the column sets.
+  Decomposition<3> two({2, 1, 2}, {0, 0, 0}, {2, 1, 2});
+  EXPECT_TRUE(rebalance(two, {4, 1, 1, 1}, rules));  // rank C(0,0,0) loaded
+  EXPECT_LT(two.z_bounds(0)[1], 1.0);                // stack (0,0): z boundary moves down into it
+  EXPECT_DOUBLE_EQ(two.z_bounds(1)[1], 1.0);         // stack (1,0) is balanced
+  EXPECT_LT(two.x_bounds()[1], 1.0);                 // column 0 (5) outweighs column 1 (2)
+}
+
+TEST(Balance, ColumnWithNoLoadAtAll) {
+  // Fluid left column 0 entirely: its loads are 0; the x boundary moves into the loaded column
+  // until column 1 is as thin as allowed, and column 0's y boundaries stay put.
+  Decomposition<2> dec({2, 2}, {0, 0}, {2, 2});
+  const MoveRules rules{0.1, 0.25, 0.05, true};
+  for (int it = 0; it < 30; ++it) rebalance(dec, {0, 0, 5, 5}, rules);
+  EXPECT_NEAR(dec.x_bounds()[1], 2.0 - 0.25, 1e-12);
+  EXPECT_DOUBLE_EQ(dec.y_bounds(0)[1], 1.0);
+  EXPECT_DOUBLE_EQ(dec.y_bounds(1)[1], 1.0);
+}
+
 }  // namespace
