@@ -273,10 +273,8 @@ class Runner {
     const double loop_s = seconds_since(t_loop);
     if (tty) std::fprintf(stderr, "\n");
     if (!bad && (cfg_.snapshot_interval == 0 || last_snap_time_ != solver_.time())) write_snapshot();
-    if (rank_ == 0) {
-      gauges_.flush();
-      telemetry_.flush();
-    }
+    telemetry_flush(true);
+    if (rank_ == 0) gauges_.flush();
 
     const int ranks = ranks_;
     const double steps = static_cast<double>(std::max<std::int64_t>(solver_.steps(), 1));
@@ -288,6 +286,13 @@ class Runner {
     MPI_Reduce(&lost, &lost_all, 1, MPI_LONG, MPI_SUM, 0, MPI_COMM_WORLD);
     unsigned long long refl = solver_.wall_reflections(), refl_all = 0;
     MPI_Reduce(&refl, &refl_all, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, 0, MPI_COMM_WORLD);
+    // Telemetry cost: the largest time and the largest share of any rank's step time.
+    double tel_max[2] = {0, 0};
+    {
+      const double mine_tel[2] = {telemetry_total_, step_total_ > 0 ? telemetry_total_ / step_total_ : 0.0};
+      MPI_Reduce(mine_tel, tel_max, 2, MPI_DOUBLE, MPI_MAX, 0, MPI_COMM_WORLD);
+    }
+    const double critical_path_s = critical_path();
     const double loop_max = [&] {
       double v = loop_s, m = 0;
       MPI_Reduce(&v, &m, 1, MPI_DOUBLE, MPI_MAX, 0, MPI_COMM_WORLD);
@@ -340,10 +345,16 @@ class Runner {
       lb["e_max_mean"] = n ? sum / static_cast<double>(n) : 0.0;
       lb["e_max_max"] = mx;
       lb["check_time_share"] = step_total_ > 0 ? lb_total_ / step_total_ : 0.0;
-      lb["critical_path_s"] = critical_path_;
+      lb["critical_path_s"] = critical_path_s;
       lb["initial_iterations"] = initial_iterations_;
       lb["initial_e_max"] = initial_e_max_;
       s["load_balance"] = lb;
+      io::json tel;
+      tel["interval"] = cfg_.telemetry_interval;
+      tel["records"] = solver_.steps() / cfg_.telemetry_interval;
+      tel["time_s"] = tel_max[0];
+      tel["share_of_step_time"] = tel_max[1];
+      s["telemetry"] = tel;
     }
     s["resolved_case"] = cfg_.resolved;
     write_json_atomic(opt_.out / "summary.json", s);
@@ -404,51 +415,95 @@ class Runner {
     return Instability{reason, first, {pos[0], pos[1], pos[2]}};
   }
 
-  // Per-step, per-rank telemetry record, gathered to rank 0 (telemetry.ndjson).
+  // Per-step, per-rank telemetry record (telemetry.ndjson). Records are batched: every
+  // kTelemetryBatch records one non-blocking gather to rank 0 starts, and the previous batch, by
+  // then long complete, is written. So the telemetry adds no synchronisation point to the step.
+  // The critical path needs each step's slowest rank: the per-step CPU times are kept and reduced
+  // once, at the end of the run.
+  static constexpr int kTelemetryBatch = 32;
+  static constexpr int kRecord = 8 + 2 * D;
+  struct TelemetryBatch {
+    std::vector<double> send, recv, meta;  // meta (rank 0): step, t, dt, wall per record
+    MPI_Request req = MPI_REQUEST_NULL;
+  };
+
   void step_record(double dt, double sph_s, double cpu_s, double comm_s, double lb_s, double wall_s) {
     sph_total_ += sph_s;
     cpu_total_ += cpu_s;
     comm_total_ += comm_s;
     lb_total_ += lb_s;
     step_total_ += wall_s;
-    // Critical path: Σ over steps of the slowest rank's SPH CPU time.
-    double worst = cpu_s;
-    if (ranks_ > 1) MPI_Allreduce(&cpu_s, &worst, 1, MPI_DOUBLE, MPI_MAX, MPI_COMM_WORLD);
-    critical_path_ += worst;
-    if (solver_.steps() % cfg_.telemetry_interval != 0) return;
-    constexpr int nrec = 8 + 2 * D;
-    double rec[nrec];
-    rec[0] = sph_s;
-    rec[1] = cpu_s;
-    rec[2] = comm_s;
-    rec[3] = lb_s;
-    rec[4] = static_cast<double>(solver_.fluid_index().size());
-    rec[5] = static_cast<double>(solver_.ghost_index().size());
-    rec[6] = rec[5];
-    rec[7] = exchange_ ? static_cast<double>(exchange_->halo_count()) : 0.0;
-    for (int a = 0; a < D; ++a) {
-      rec[8 + a] = exchange_ ? exchange_->decomposition().box(rank_).lo[a] : solver_.lattice_lo(a);
-      rec[8 + D + a] = exchange_ ? exchange_->decomposition().box(rank_).hi[a] : solver_.lattice_hi(a);
+    const double t0 = MPI_Wtime();
+    step_cpu_.push_back(cpu_s);
+    if (solver_.steps() % cfg_.telemetry_interval == 0) {
+      auto& b = tel_fill_;
+      const std::size_t at = b.send.size();
+      b.send.resize(at + kRecord);
+      double* rec = &b.send[at];
+      rec[0] = sph_s;
+      rec[1] = cpu_s;
+      rec[2] = comm_s;
+      rec[3] = lb_s;
+      rec[4] = static_cast<double>(solver_.fluid_index().size());
+      rec[5] = static_cast<double>(solver_.ghost_index().size());
+      rec[6] = rec[5];
+      rec[7] = exchange_ ? static_cast<double>(exchange_->halo_count()) : 0.0;
+      for (int a = 0; a < D; ++a) {
+        rec[8 + a] = exchange_ ? exchange_->decomposition().box(rank_).lo[a] : solver_.lattice_lo(a);
+        rec[8 + D + a] = exchange_ ? exchange_->decomposition().box(rank_).hi[a] : solver_.lattice_hi(a);
+      }
+      if (rank_ == 0) b.meta.insert(b.meta.end(), {static_cast<double>(solver_.steps()), solver_.time(), dt, wall_s});
+      if (b.send.size() == static_cast<std::size_t>(kTelemetryBatch * kRecord)) telemetry_flush(false);
     }
-    std::vector<double> all(rank_ == 0 ? static_cast<std::size_t>(nrec * ranks_) : 0);
-    MPI_Gather(rec, nrec, MPI_DOUBLE, all.data(), nrec, MPI_DOUBLE, 0, MPI_COMM_WORLD);
-    if (rank_ != 0) return;
-    std::ostringstream o;
-    o << std::setprecision(9) << "{\"step\":" << solver_.steps() << ",\"t\":" << solver_.time() << ",\"dt\":" << dt
-      << ",\"wall_time\":" << wall_s << ",\"ranks\":[";
-    for (int r = 0; r < ranks_; ++r) {
-      const double* v = &all[static_cast<std::size_t>(r * nrec)];
-      o << (r ? "," : "") << "{\"rank\":" << r << ",\"sph_time\":" << v[0] << ",\"sph_cpu\":" << v[1]
-        << ",\"comm_time\":" << v[2] << ",\"lb_time\":" << v[3] << ",\"n_fluid\":" << static_cast<long>(v[4])
-        << ",\"n_wall\":" << static_cast<long>(v[5]) << ",\"n_interp\":" << static_cast<long>(v[6])
-        << ",\"n_halo\":" << static_cast<long>(v[7]) << ",\"bounds\":{\"min\":[";
-      for (int a = 0; a < D; ++a) o << (a ? "," : "") << v[8 + a];
-      o << "],\"max\":[";
-      for (int a = 0; a < D; ++a) o << (a ? "," : "") << v[8 + D + a];
-      o << "]}}";
-    }
-    o << "]}\n";
-    telemetry_ << o.str();
+    telemetry_total_ += MPI_Wtime() - t0;
+  }
+
+  // Completes the batch in flight and writes it, then starts the gather of the filled batch.
+  // final: also completes and writes that one (end of run; collective, every rank calls it).
+  void telemetry_flush(bool final) {
+    auto write = [&](TelemetryBatch& b) {
+      MPI_Wait(&b.req, MPI_STATUS_IGNORE);
+      if (rank_ != 0 || b.meta.empty()) return;
+      const std::size_t n = b.meta.size() / 4;
+      std::ostringstream o;
+      o << std::setprecision(9);
+      for (std::size_t k = 0; k < n; ++k) {
+        const double* m = &b.meta[4 * k];
+        o << "{\"step\":" << static_cast<long long>(m[0]) << ",\"t\":" << m[1] << ",\"dt\":" << m[2]
+          << ",\"wall_time\":" << m[3] << ",\"ranks\":[";
+        for (int r = 0; r < ranks_; ++r) {
+          const double* v = &b.recv[(static_cast<std::size_t>(r) * n + k) * kRecord];
+          o << (r ? "," : "") << "{\"rank\":" << r << ",\"sph_time\":" << v[0] << ",\"sph_cpu\":" << v[1]
+            << ",\"comm_time\":" << v[2] << ",\"lb_time\":" << v[3] << ",\"n_fluid\":" << static_cast<long>(v[4])
+            << ",\"n_wall\":" << static_cast<long>(v[5]) << ",\"n_interp\":" << static_cast<long>(v[6])
+            << ",\"n_halo\":" << static_cast<long>(v[7]) << ",\"bounds\":{\"min\":[";
+          for (int a = 0; a < D; ++a) o << (a ? "," : "") << v[8 + a];
+          o << "],\"max\":[";
+          for (int a = 0; a < D; ++a) o << (a ? "," : "") << v[8 + D + a];
+          o << "]}}";
+        }
+        o << "]}\n";
+      }
+      telemetry_ << o.str();
+      telemetry_.flush();  // whole lines only: the service reads the file while the run goes on
+    };
+    write(tel_flight_);
+    tel_flight_ = std::move(tel_fill_);
+    tel_fill_ = TelemetryBatch{};
+    auto& b = tel_flight_;
+    const int count = static_cast<int>(b.send.size());
+    if (rank_ == 0) b.recv.resize(b.send.size() * static_cast<std::size_t>(ranks_));
+    MPI_Igather(b.send.data(), count, MPI_DOUBLE, b.recv.data(), count, MPI_DOUBLE, 0, MPI_COMM_WORLD, &b.req);
+    if (final) write(tel_flight_);
+  }
+
+  // Σ over steps of the slowest rank's SPH CPU time (on rank 0).
+  double critical_path() {
+    std::vector<double> worst(step_cpu_.size());
+    MPI_Reduce(step_cpu_.data(), worst.data(), static_cast<int>(step_cpu_.size()), MPI_DOUBLE, MPI_MAX, 0, MPI_COMM_WORLD);
+    double sum = 0;
+    for (const double w : worst) sum += w;
+    return sum;
   }
 
   const io::CaseConfig& cfg_;
@@ -457,7 +512,9 @@ class Runner {
   Solver<D> solver_;
   std::optional<comm::Exchange<D>> exchange_;
   std::ofstream telemetry_;
-  double sph_total_ = 0, cpu_total_ = 0, comm_total_ = 0, lb_total_ = 0, step_total_ = 0, critical_path_ = 0;
+  double sph_total_ = 0, cpu_total_ = 0, comm_total_ = 0, lb_total_ = 0, step_total_ = 0, telemetry_total_ = 0;
+  std::vector<double> step_cpu_;
+  TelemetryBatch tel_fill_, tel_flight_;
   balance::MoveRules rules_;
   std::vector<double> e_max_;
   int initial_iterations_ = 0;

@@ -1,0 +1,213 @@
+"""Error metrics of a finished run against the independent references in ../shared/reference.
+
+Every metric is defined here once; the study (study.py), the stability tests (stability.py) and
+the README use these definitions. Runs are read from their output folder (summary.json with the
+resolved case, gauges.csv, particles_*.h5). Needs Debian's python3-numpy and python3-h5py: run
+with /usr/bin/python3.
+
+Front (martin_moyce_2d and dam_break_2d): Martin & Moyce (1952) n^2 = 2, Table 2. M&M scale the
+  surge front as Z = x/a against T = n t sqrt(g/a) (a the column's base width, n^2 = H/a); in that
+  scaling columns of other aspect ratios nearly collapse (their Fig. 3), which is how the seed's
+  2H x H column (n^2 = 1/2) is compared. Points are used until the run's front comes within 0.05a
+  of the far wall. Errors are converted to units of the column height H:
+    front_rms_H   RMS over the points of (x_run - x_exp)/H
+    front_lead_H  mean of (x_run - x_exp)/H (positive: the run leads; gate-less codes lead)
+Wall pressure (dam_break_2d), all as p/(rho g H), time as t sqrt(g/H):
+    plateau       mean of the low sensor (0.19H; Buchner's probe, ~0.2H) over [3, 5]
+    plateau_err   plateau minus the mean of Buchner's experiment over [3, 5]
+    noise         RMS of the low sensor about its running mean (window 0.2) over [3, 5]
+    hf_energy     mean square of the same deviation over [2, 6]: the high-frequency energy
+    impact_peak_err, impact_time_err
+                  the first impact at the upper sensor (0.267H, Marrone's P1 as the reference
+                  file places it): the maximum over [2, 3.5] and its time, minus those of
+                  Marrone's delta-SPH at H/dx = 320
+    p_rms_marrone RMS of (running mean, window 0.1) of the upper sensor minus Marrone's H/dx = 320
+                  curve, over [2, 6]
+    p_min, p_max  the extremes of both sensors over the run (boundedness of the impact)
+Particle order (any case, from the final snapshot):
+    min_pair_dx   the smallest fluid-fluid distance over the particle spacing (clumping)
+    fragments     connected groups of fluid particles (links shorter than 1.5 dx) with at least
+                  5 particles, and stray_particles, the particles in smaller groups (splashes)
+"""
+import csv
+import glob
+import json
+import math
+import os
+
+import numpy as np
+
+SHARED = os.environ.get("SPH_SHARED_DIR", os.path.join(os.path.dirname(__file__), "..", "..", "..", "shared"))
+REF = os.path.join(SHARED, "reference")
+
+
+def read_ref(name):
+    rows = list(csv.DictReader(l for l in open(os.path.join(REF, name)) if not l.startswith("#")))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def read_run(run):
+    summary = json.load(open(os.path.join(run, "summary.json")))
+    rows = list(csv.DictReader(open(os.path.join(run, "gauges.csv"))))
+    gauges = {k: np.array([float(r[k]) if r[k] not in ("", "nan") else math.nan for r in rows]) for k in rows[0]}
+    return summary, gauges
+
+
+def column(case):
+    b = case["fluid_blocks"][0]
+    a = b["max"][0] - b["min"][0]
+    H = b["max"][1] - b["min"][1]
+    g = math.sqrt(sum(c * c for c in case["gravity"]))
+    return b, a, H, g
+
+
+def front_metrics(case, gauges):
+    b, a, H, g = column(case)
+    n = math.sqrt(H / a)
+    T = n * gauges["t"] * math.sqrt(g / a)
+    Z = (gauges["front"] - b["min"][0]) / a
+    wall_Z = (case["tank"]["max"][0] - b["min"][0]) / a
+    ref = read_ref("dambreak_front_martin_moyce_n2-2_table2.csv")
+    err = []
+    for t, z in zip(ref["T_mm"], ref["Z_mm"]):
+        if t > T[-1]:
+            break
+        zr = float(np.interp(t, T, Z))
+        if zr > wall_Z - 0.05:
+            break
+        err.append((zr - z) * a / H)
+    if not err:
+        return {}
+    e = np.array(err)
+    return {"front_rms_H": float(np.sqrt(np.mean(e * e))), "front_lead_H": float(np.mean(e)), "front_points": len(err)}
+
+
+def running_mean(t, p, width):
+    """Centred running mean over a time window of the given width (gauges are uniform in t)."""
+    dt = np.median(np.diff(t))
+    w = max(1, int(round(width / dt)))
+    if w % 2 == 0:
+        w += 1
+    kern = np.ones(w) / w
+    pad = np.pad(p, (w // 2, w // 2), mode="edge")
+    return np.convolve(pad, kern, mode="valid")
+
+
+def pressure_metrics(case, gauges):
+    _, _, H, g = column(case)
+    rho = case["fluid"]["density"]
+    names = [gg["name"] for gg in case["gauges"] if gg["kind"] == "pressure"]
+    low = next((n for n in names if n == "p_wall_019H"), None)
+    high = next((n for n in names if n == "p_wall_0267H"), None)
+    if low is None:
+        return {}
+    ts = gauges["t"] * math.sqrt(g / H)
+    out = {}
+    p = gauges[low] / (rho * g * H)
+    if ts[-1] >= 5.0:
+        win = (ts >= 3) & (ts <= 5)
+        dev = p - running_mean(ts, p, 0.2)
+        out["plateau"] = float(np.mean(p[win]))
+        bu = read_ref("dambreak_pressure_buchner2002_P1_pysph.csv")
+        bwin = (bu["t_sqrt_g_over_H"] >= 3) & (bu["t_sqrt_g_over_H"] <= 5)
+        out["plateau_buchner"] = float(np.mean(bu["p_over_rho_g_H"][bwin]))
+        out["plateau_err"] = out["plateau"] - out["plateau_buchner"]
+        out["noise"] = float(np.sqrt(np.mean(dev[win] ** 2)))
+        hf = (ts >= 2) & (ts <= 6)
+        out["hf_energy"] = float(np.mean(dev[hf] ** 2))
+    extremes = [p]
+    if high is not None:
+        ph = gauges[high] / (rho * g * H)
+        extremes.append(ph)
+        ma = read_ref("dambreak_pressure_marrone2011_deltaSPH_P1.csv")
+        mt, mp = ma["t_sqrt_g_over_H"], ma["p_H320"]
+        iw, mw = (ts >= 2) & (ts <= 3.5), (mt >= 2) & (mt <= 3.5)
+        if iw.any():
+            k, mk = np.argmax(np.where(iw, ph, -np.inf)), np.argmax(np.where(mw, mp, -np.inf))
+            out["impact_peak"] = float(ph[k])
+            out["impact_time"] = float(ts[k])
+            out["impact_peak_err"] = float(ph[k] - mp[mk])
+            out["impact_time_err"] = float(ts[k] - mt[mk])
+        cw = (mt >= 2) & (mt <= min(6.0, ts[-1]))
+        if cw.any():
+            sm = running_mean(ts, ph, 0.1)
+            out["p_rms_marrone"] = float(np.sqrt(np.mean((np.interp(mt[cw], ts, sm) - mp[cw]) ** 2)))
+    allp = np.concatenate(extremes)
+    out["p_min"] = float(np.nanmin(allp))
+    out["p_max"] = float(np.nanmax(allp))
+    return out
+
+
+def final_snapshot(run):
+    files = sorted(glob.glob(os.path.join(run, "particles_*.h5")))
+    return files[-1] if files else None
+
+
+def particle_order(run, dx):
+    """min_pair_dx, fragments, stray_particles of the final snapshot (fluid particles only)."""
+    import h5py
+
+    f = final_snapshot(run)
+    if f is None:
+        return {}
+    with h5py.File(f, "r") as h:
+        x = np.array(h["position"])
+        kind = np.array(h["kind"]) if "kind" in h else None
+    if kind is not None:
+        x = x[kind == 0]
+    x = x[np.all(np.isfinite(x), axis=1)]
+    n, d = x.shape
+    if n < 2:
+        return {}
+    # cell grid of size 1.5 dx: neighbours within 1.5 dx are in adjacent cells
+    link = 1.5 * dx
+    cell = np.floor((x - x.min(axis=0)) / link).astype(np.int64)
+    dims = cell.max(axis=0) + 3
+    key = np.zeros(n, dtype=np.int64)
+    for a in range(d):
+        key = key * dims[a] + (cell[:, a] + 1)
+    order = np.argsort(key, kind="stable")
+    skey = key[order]
+    parent = np.arange(n)
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    dmin = math.inf
+    offsets = np.array(np.meshgrid(*[[-1, 0, 1]] * d, indexing="ij")).reshape(d, -1).T
+    strides = np.array([int(np.prod(dims[a + 1:])) for a in range(d)], dtype=np.int64)
+    for off in offsets:
+        shift = int(off @ strides)
+        if shift < 0:
+            continue
+        lo = np.searchsorted(skey, skey + shift, side="left")
+        hi = np.searchsorted(skey, skey + shift, side="right")
+        for i_sorted in range(n):
+            for j_sorted in range(lo[i_sorted], hi[i_sorted]):
+                if shift == 0 and j_sorted <= i_sorted:
+                    continue
+                i, j = order[i_sorted], order[j_sorted]
+                r = math.dist(x[i], x[j])
+                dmin = min(dmin, r)
+                if r < link:
+                    ri, rj = find(i), find(j)
+                    if ri != rj:
+                        parent[ri] = rj
+    roots = np.array([find(i) for i in range(n)])
+    _, counts = np.unique(roots, return_counts=True)
+    return {"min_pair_dx": dmin / dx, "fragments": int(np.sum(counts >= 5)), "stray_particles": int(np.sum(counts[counts < 5]))}
+
+
+def run_metrics(run, order=False):
+    summary, gauges = read_run(run)
+    case = summary["resolved_case"]
+    m = {}
+    if any(gg["kind"] == "front" for gg in case["gauges"]):
+        m.update(front_metrics(case, gauges))
+    m.update(pressure_metrics(case, gauges))
+    if order:
+        m.update(particle_order(run, case["particle_spacing"]))
+    return m
