@@ -152,29 +152,54 @@ void Exchange<D>::reordered(const std::vector<std::uint32_t>& order) {
 }
 
 template <int D>
-void Exchange<D>::refresh(Solver<D>& s, int group) {
+void Exchange<D>::begin_refresh(Solver<D>& s, int group) {
+  if (pending_group_ >= 0) throw std::logic_error("halo refresh started while another is in flight");
+  const double t0 = MPI_Wtime();
   const int gs = Solver<D>::group_size(group);
   const std::size_t nn = nbrs_.size();
-  std::vector<std::vector<double>> out(nn);
+  refresh_out_.resize(nn);
+  refresh_in_.resize(nn);
+  refresh_req_.assign(2 * nn, MPI_REQUEST_NULL);
+  const int tag = 300 + group;
   for (std::size_t k = 0; k < nn; ++k) {
-    out[k].resize(send_[k].size() * static_cast<std::size_t>(gs));
-    for (std::size_t p = 0; p < send_[k].size(); ++p) s.pack(group, send_[k][p], &out[k][p * gs]);
+    refresh_in_[k].resize(recv_[k].size() * static_cast<std::size_t>(gs));
+    MPI_Irecv(refresh_in_[k].data(), static_cast<int>(refresh_in_[k].size()), MPI_DOUBLE, nbrs_[k], tag, comm_,
+              &refresh_req_[k]);
   }
-  const auto in = exchange(out, 300 + 2 * group);
   for (std::size_t k = 0; k < nn; ++k) {
-    if (in[k].size() != recv_[k].size() * static_cast<std::size_t>(gs))
-      throw std::runtime_error("halo refresh from rank " + std::to_string(nbrs_[k]) + " has the wrong size");
-    for (std::size_t p = 0; p < recv_[k].size(); ++p) s.unpack(group, recv_[k][p], &in[k][p * gs]);
+    auto& out = refresh_out_[k];
+    out.resize(send_[k].size() * static_cast<std::size_t>(gs));
+    for (std::size_t p = 0; p < send_[k].size(); ++p) s.pack(group, send_[k][p], &out[p * gs]);
+    MPI_Isend(out.data(), static_cast<int>(out.size()), MPI_DOUBLE, nbrs_[k], tag, comm_, &refresh_req_[nn + k]);
   }
+  pending_group_ = group;
+  comm_seconds_ += MPI_Wtime() - t0;
 }
 
 template <int D>
-double Exchange<D>::max(double v) {
+void Exchange<D>::end_refresh(Solver<D>& s) {
+  if (pending_group_ < 0) return;
   const double t0 = MPI_Wtime();
-  double r = v;
-  MPI_Allreduce(&v, &r, 1, MPI_DOUBLE, MPI_MAX, comm_);
+  const std::size_t nn = nbrs_.size();
+  std::vector<MPI_Status> st(refresh_req_.size());
+  MPI_Waitall(static_cast<int>(refresh_req_.size()), refresh_req_.data(), st.data());
+  const int gs = Solver<D>::group_size(pending_group_);
+  for (std::size_t k = 0; k < nn; ++k) {
+    int got = 0;
+    MPI_Get_count(&st[k], MPI_DOUBLE, &got);
+    if (static_cast<std::size_t>(got) != refresh_in_[k].size())
+      throw std::runtime_error("halo refresh from rank " + std::to_string(nbrs_[k]) + " has the wrong size");
+    for (std::size_t p = 0; p < recv_[k].size(); ++p) s.unpack(pending_group_, recv_[k][p], &refresh_in_[k][p * gs]);
+  }
+  pending_group_ = -1;
   comm_seconds_ += MPI_Wtime() - t0;
-  return r;
+}
+
+template <int D>
+void Exchange<D>::max(double* v, int n) {
+  const double t0 = MPI_Wtime();
+  MPI_Allreduce(MPI_IN_PLACE, v, n, MPI_DOUBLE, MPI_MAX, comm_);
+  comm_seconds_ += MPI_Wtime() - t0;
 }
 
 template <int D>

@@ -22,8 +22,9 @@ class Exchange final : public Communicator<D> {
 
   void redistribute(Solver<D>& s) override;
   void reordered(const std::vector<std::uint32_t>& order) override;
-  void refresh(Solver<D>& s, int group) override;
-  double max(double v) override;
+  void begin_refresh(Solver<D>& s, int group) override;
+  void end_refresh(Solver<D>& s) override;
+  void max(double* v, int n) override;
 
   // New boundaries (the load balancer's), the same on every rank: neighbours are recomputed; the
   // particles move at the next redistribute.
@@ -58,6 +59,11 @@ class Exchange final : public Communicator<D> {
   // Halo plan, in the solver's current storage order: send_[k] lists local particles copied to
   // nbrs_[k]; recv_[k] lists where the copies from nbrs_[k] live, in the order they were sent.
   std::vector<std::vector<std::uint32_t>> send_, recv_;
+  // The refresh in flight: its group, buffers and requests. Its sizes are known from the halo
+  // plan, so a refresh is one round of messages.
+  int pending_group_ = -1;
+  std::vector<std::vector<double>> refresh_out_, refresh_in_;
+  std::vector<MPI_Request> refresh_req_;
   double comm_seconds_ = 0;
   bool initial_ = true;
   bool moved_ = false;                  // boundaries moved since the last redistribute

@@ -675,6 +675,25 @@ void read_telemetry(Reader& r, ObjectReader& root, CaseConfig& cfg) {
   if (auto v = r.integer(telemetry.defaulted("interval", 1), at_least(1))) cfg.telemetry_interval = *v;
 }
 
+// accuracy_target: upper bounds on the magnitude of the error metrics that
+// tests/validation/metrics.py defines (the study picks each shipped case's cheapest model that
+// meets them), and a free-text "basis". Any subset of the metrics; unknown names are errors.
+const std::vector<std::string>& accuracy_metrics() {
+  static const std::vector<std::string> names = {"front_rms_H",   "front_lead_H",    "plateau_err",
+                                                 "noise",         "impact_peak_err", "impact_time_err",
+                                                 "p_rms_marrone", "min_pair_dx_below"};
+  return names;
+}
+
+void read_accuracy_target(Reader& r, ObjectReader& root, CaseConfig& cfg) {
+  const Field f = root.optional("accuracy_target");
+  if (!f.value) return;
+  ObjectReader t = root.object("accuracy_target", false, "an object of metric bounds");
+  for (const auto& name : accuracy_metrics())
+    if (auto v = r.number(t.optional(name), kNonNegative)) cfg.accuracy_target.emplace_back(name, *v);
+  r.string(t.optional("basis"));
+}
+
 struct ReadResult {
   CaseConfig config;
   std::vector<CaseProblem> problems;
@@ -710,6 +729,7 @@ ReadResult read_case(const json& doc) {
     read_decomposition(r, root, g, cfg);
     read_load_balance(r, root, cfg);
     read_telemetry(r, root, cfg);
+    read_accuracy_target(r, root, cfg);
 
     // Carried into the resolved case untouched.
     r.string(root.optional("name"));

@@ -6,6 +6,7 @@
 #include <array>
 #include <filesystem>
 #include <optional>
+#include <utility>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -92,6 +93,9 @@ struct CaseConfig {
 
   // telemetry
   int telemetry_interval = 1;
+
+  // accuracy_target: metric name (tests/validation/metrics.py) -> upper bound on its magnitude
+  std::vector<std::pair<std::string, double>> accuracy_target;
 
   // The case after overrides, with every default filled in; written as summary.resolved_case.
   json resolved;

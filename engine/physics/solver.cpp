@@ -565,8 +565,10 @@ double Solver<D>::stable_dt() const {
   }
   double gmag = 0;
   for (int a = 0; a < D; ++a) gmag += p_.gravity[a] * p_.gravity[a];
-  if (comm_) umax2 = comm_->max(umax2);
-  const double amax = std::max(comm_ ? comm_->max(max_acc_) : max_acc_, std::sqrt(gmag));
+  double m[2] = {umax2, max_acc_};
+  if (comm_) comm_->max(m, 2);  // one reduction for both
+  umax2 = m[0];
+  const double amax = std::max(m[1], std::sqrt(gmag));
   const double h = p_.h;
   double dt = p_.cfl * h / (p_.c0 + std::sqrt(umax2));
   if (amax > 0) dt = std::min(dt, 0.25 * std::sqrt(h / amax));
@@ -649,11 +651,12 @@ double Solver<D>::step() {
     rho_[i] = rho0_[i] + 0.5 * dt * drho_[i];
     pres_[i] = terms::pressure_from_density(rho_[i], p_.rho0, c2);
   }
-  if (comm_) disp2 = comm_->max(disp2);
-  refresh(group_state);
+  // Checked on each rank's own particles, with no reduction: a rank that finds a violation throws,
+  // and a failing rank stops the whole job (app/main.cpp).
   if (std::sqrt(disp2) > 0.5 * skin_)
     throw std::runtime_error("time step too large for the neighbour-list skin: a particle moved " +
                              std::to_string(std::sqrt(disp2)) + " m in half a step");
+  refresh(group_state);
 
   // Corrector: rates at t^{n+1/2}; φ^{n+1} = φ^n + dt F^{n+1/2}, r^{n+1} = r^n + dt u^{n+1/2}.
   compute_rates(p_.shifting);

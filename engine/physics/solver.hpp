@@ -62,10 +62,17 @@ class Communicator {
   virtual void redistribute(Solver<D>& s) = 0;
   // The solver sorted its storage: order[k] is the old index of the particle now at k.
   virtual void reordered(const std::vector<std::uint32_t>& order) = 0;
-  // Refresh the halo copies of one group of fields from their owners.
-  virtual void refresh(Solver<D>& s, int group) = 0;
-  // Global maximum (for dt and the skin check).
-  virtual double max(double v) = 0;
+  // Refresh the halo copies of one group of fields from their owners, in two halves so that a
+  // caller can overlap the transfer with work that reads no halo data: begin_refresh packs and
+  // posts the messages, end_refresh waits for them and unpacks. refresh() does both.
+  virtual void begin_refresh(Solver<D>& s, int group) = 0;
+  virtual void end_refresh(Solver<D>& s) = 0;
+  void refresh(Solver<D>& s, int group) {
+    begin_refresh(s, group);
+    end_refresh(s);
+  }
+  // Global maxima of n values, in place (for dt: the speed and the acceleration).
+  virtual void max(double* v, int n) = 0;
 };
 
 template <int D>

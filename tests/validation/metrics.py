@@ -5,13 +5,15 @@ the README use these definitions. Runs are read from their output folder (summar
 resolved case, gauges.csv, particles_*.h5). Needs Debian's python3-numpy and python3-h5py: run
 with /usr/bin/python3.
 
-Front (martin_moyce_2d and dam_break_2d): Martin & Moyce (1952) n^2 = 2, Table 2. M&M scale the
-  surge front as Z = x/a against T = n t sqrt(g/a) (a the column's base width, n^2 = H/a); in that
-  scaling columns of other aspect ratios nearly collapse (their Fig. 3), which is how the seed's
-  2H x H column (n^2 = 1/2) is compared. Points are used until the run's front comes within 0.05a
-  of the far wall. Errors are converted to units of the column height H:
-    front_rms_H   RMS over the points of (x_run - x_exp)/H
-    front_lead_H  mean of (x_run - x_exp)/H (positive: the run leads; gate-less codes lead)
+Front (martin_moyce_2d and dam_break_2d): Martin & Moyce (1952) n^2 = 2, Table 2, as the distance
+  the surge front has run from the column's toe, d/H, against t sqrt(g/H), H the column height
+  (the front is driven by H: its speed tends to 2 sqrt(gH)). For martin_moyce_2d (the experiment's
+  geometry) this is exactly x/H; for the seed's 2H x H column (n^2 = 1/2) it compares a wider
+  column with the experiment's tall one, so part of the difference is the scene, not the code.
+  All 15 points (t sqrt(g/H) <= 1.67) are used, up to where the run's front comes within 0.05H
+  of the far wall:
+    front_rms_H   RMS over the points of (d_run - d_exp)/H
+    front_lead_H  mean of (d_run - d_exp)/H (positive: the run leads; gate-less codes lead)
 Wall pressure (dam_break_2d), all as p/(rho g H), time as t sqrt(g/H):
     plateau       mean of the low sensor (0.19H; Buchner's probe, ~0.2H) over [3, 5]
     plateau_err   plateau minus the mean of Buchner's experiment over [3, 5]
@@ -19,8 +21,9 @@ Wall pressure (dam_break_2d), all as p/(rho g H), time as t sqrt(g/H):
     hf_energy     mean square of the same deviation over [2, 6]: the high-frequency energy
     impact_peak_err, impact_time_err
                   the first impact at the upper sensor (0.267H, Marrone's P1 as the reference
-                  file places it): the maximum over [2, 3.5] and its time, minus those of
-                  Marrone's delta-SPH at H/dx = 320
+                  file places it), on its running mean (window 0.1): the maximum over [2, 3.5],
+                  and the time it first exceeds 0.3, minus those of Marrone's delta-SPH at
+                  H/dx = 320 (raw spikes are in p_min and p_max)
     p_rms_marrone RMS of (running mean, window 0.1) of the upper sensor minus Marrone's H/dx = 320
                   curve, over [2, 6]
     p_min, p_max  the extremes of both sensors over the run (boundedness of the impact)
@@ -63,19 +66,19 @@ def column(case):
 
 def front_metrics(case, gauges):
     b, a, H, g = column(case)
-    n = math.sqrt(H / a)
-    T = n * gauges["t"] * math.sqrt(g / a)
-    Z = (gauges["front"] - b["min"][0]) / a
-    wall_Z = (case["tank"]["max"][0] - b["min"][0]) / a
+    ts = gauges["t"] * math.sqrt(g / H)
+    disp = (gauges["front"] - b["max"][0]) / H  # how far the front has run from the column's toe
+    to_wall = (case["tank"]["max"][0] - b["max"][0]) / H
     ref = read_ref("dambreak_front_martin_moyce_n2-2_table2.csv")
+    ref_disp = ref["x_over_H"] - 0.5  # n^2 = 2: the toe starts at a = H/2
     err = []
-    for t, z in zip(ref["T_mm"], ref["Z_mm"]):
-        if t > T[-1]:
+    for t, d in zip(ref["t_sqrt_g_over_H"], ref_disp):
+        if t > ts[-1]:
             break
-        zr = float(np.interp(t, T, Z))
-        if zr > wall_Z - 0.05:
+        dr = float(np.interp(t, ts, disp))
+        if dr > to_wall - 0.05:
             break
-        err.append((zr - z) * a / H)
+        err.append(dr - d)
     if not err:
         return {}
     e = np.array(err)
@@ -121,16 +124,16 @@ def pressure_metrics(case, gauges):
         extremes.append(ph)
         ma = read_ref("dambreak_pressure_marrone2011_deltaSPH_P1.csv")
         mt, mp = ma["t_sqrt_g_over_H"], ma["p_H320"]
+        sm = running_mean(ts, ph, 0.1)
         iw, mw = (ts >= 2) & (ts <= 3.5), (mt >= 2) & (mt <= 3.5)
-        if iw.any():
-            k, mk = np.argmax(np.where(iw, ph, -np.inf)), np.argmax(np.where(mw, mp, -np.inf))
-            out["impact_peak"] = float(ph[k])
-            out["impact_time"] = float(ts[k])
-            out["impact_peak_err"] = float(ph[k] - mp[mk])
-            out["impact_time_err"] = float(ts[k] - mt[mk])
+        if iw.any() and np.any(sm[iw] > 0.3):
+            k, mk = np.argmax(np.where(iw, sm, -np.inf)), np.argmax(np.where(mw, mp, -np.inf))
+            out["impact_peak"] = float(sm[k])
+            out["impact_peak_err"] = float(sm[k] - mp[mk])
+            out["impact_time"] = float(ts[np.argmax(iw & (sm > 0.3))])
+            out["impact_time_err"] = out["impact_time"] - float(mt[np.argmax(mw & (mp > 0.3))])
         cw = (mt >= 2) & (mt <= min(6.0, ts[-1]))
         if cw.any():
-            sm = running_mean(ts, ph, 0.1)
             out["p_rms_marrone"] = float(np.sqrt(np.mean((np.interp(mt[cw], ts, sm) - mp[cw]) ** 2)))
     allp = np.concatenate(extremes)
     out["p_min"] = float(np.nanmin(allp))
@@ -151,10 +154,7 @@ def particle_order(run, dx):
     if f is None:
         return {}
     with h5py.File(f, "r") as h:
-        x = np.array(h["position"])
-        kind = np.array(h["kind"]) if "kind" in h else None
-    if kind is not None:
-        x = x[kind == 0]
+        x = np.array(h["position"])  # snapshots hold the fluid particles only
     x = x[np.all(np.isfinite(x), axis=1)]
     n, d = x.shape
     if n < 2:

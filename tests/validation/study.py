@@ -1,0 +1,326 @@
+#!/usr/bin/python3
+"""Accuracy against cost: the resolution study, the model ablation and the stability table.
+
+One command reruns everything (runs already done with the same arguments are reused from the
+work folder):
+    /usr/bin/python3 tests/validation/study.py [--build build] [--work /tmp/sph-study]
+Writes, in tests/validation/results/:
+    accuracy_vs_cost.json   one record per run: case, spacing, H/dx, model switches,
+                            core-seconds, core-us per particle-step, every error metric
+    accuracy_vs_cost.png    error against cost, log axes, Pareto front marked
+    ablation.md             what each model term buys and what it costs
+    stability.md            where methods fail, measured
+    cheapest.md             each shipped case's accuracy_target and the cheapest run meeting it
+Each run is one rank, one thread, one at a time: keep the machine otherwise quiet.
+The metrics are defined in metrics.py (and in the README).
+"""
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import metrics  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.abspath(os.path.join(HERE, "..", ".."))
+RESULTS = os.path.join(HERE, "results")
+CASES = os.path.join(ROOT, "engine", "cases")
+
+# Per case: its column height H, the run length, the gauge interval, the resolutions (H/dx) of
+# the resolution study, and the resolution of the ablation.
+STUDY = {
+    "martin_moyce_2d": {"H": 0.1143, "sets": ["time.end=0.2", "output.gauge_interval=0.001"],
+                        "levels": [25, 50, 100, 200], "ablation_level": 50},
+    # t sqrt(g/H) = 6: past the first impact and the plateau window [3, 5]
+    "dam_break_2d": {"H": 1.0, "sets": ["time.end=1.92", "output.gauge_interval=0.001"],
+                     "levels": [25, 50, 71, 100], "ablation_level": 50},
+}
+
+# Model ablation: each term switched off or varied, one at a time, against the shipped model.
+ABLATION = [
+    ("full model", {}),
+    ("no delta-SPH", {"physics.delta_sph": 0}),
+    ("no shifting", {"physics.shifting": False}),
+    ("alpha 0.005", {"physics.alpha": 0.005}),
+    ("alpha 0.02", {"physics.alpha": 0.02}),
+    ("alpha 0.05", {"physics.alpha": 0.05}),
+    ("no-slip walls", {"physics.wall": "no_slip"}),
+    ("cubic spline", {"physics.kernel": "cubic_spline"}),
+    ("h/dx 1.2", {"physics.smoothing_ratio": 1.2}),
+    ("h/dx 2.0", {"physics.smoothing_ratio": 2.0}),
+]
+
+
+def engine(args):
+    return os.path.join(args.build, "bin", "sph-engine")
+
+
+def run_case(args, case, label, sets, study, switches=None, level=None, order=False, np=1):
+    """Runs (or reuses) one engine run and returns its record."""
+    out = os.path.join(args.work, f"{case}__{label}".replace(" ", "_").replace("/", "_"))
+    sets = ["output.snapshot_interval=0"] + sets
+    cmd = [engine(args), "run", os.path.join(CASES, case + ".json"), "--out", out, "--quiet"]
+    for s in sets:
+        cmd += ["--set", s]
+    if np > 1:
+        cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-np", str(np)] + cmd
+    stamp = os.path.join(out, "study_args.json")
+    if not (os.path.exists(stamp) and json.load(open(stamp)) == cmd and os.path.exists(os.path.join(out, "summary.json"))):
+        t0 = time.time()
+        rc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True).returncode
+        print(f"  {case:16s} {label:24s} exit {rc}, {time.time() - t0:6.1f} s", flush=True)
+        json.dump(cmd, open(stamp, "w"))
+    summary = json.load(open(os.path.join(out, "summary.json")))
+    case_doc = summary["resolved_case"]
+    rec = {
+        "case": case, "label": label, "study": study, "status": summary["status"],
+        "spacing": case_doc["particle_spacing"], "H_over_dx": level,
+        "switches": switches or {},
+        "model": case_doc["physics"],
+        "ranks": summary["ranks"], "steps": summary["steps"], "n_fluid": summary["n_fluid"],
+        "core_seconds": summary["step_loop_time_s"] * summary["ranks"],
+        "core_us_per_particle_step": summary["core_us_per_particle_step"],
+        "wall_reflections": summary.get("wall_reflections", 0), "lost_particles": summary.get("lost_particles", 0),
+        "dir": out,
+    }
+    rec["metrics"] = metrics.run_metrics(out, order=order) if summary["status"] == "completed" else {}
+    return rec
+
+
+def resolution_runs(args):
+    recs = []
+    for case, st in STUDY.items():
+        for lv in st["levels"]:
+            dx = st["H"] / lv
+            recs.append(run_case(args, case, f"H_dx_{lv}", st["sets"] + [f"particle_spacing={dx:.9g}"], "resolution",
+                                 level=lv))
+    return recs
+
+
+def ablation_runs(args):
+    recs = []
+    for case, st in STUDY.items():
+        lv = st["ablation_level"]
+        dx = st["H"] / lv
+        for label, sw in ABLATION:
+            sets = st["sets"] + [f"particle_spacing={dx:.9g}"] + [f"{k}={json.dumps(v)}" for k, v in sw.items()]
+            recs.append(run_case(args, case, f"ablation_{label}", sets, "ablation", switches=sw, level=lv, order=True))
+    return recs
+
+
+# --- the chart ---------------------------------------------------------------------------------
+
+CHART = [("martin_moyce_2d", "front_rms_H", "front RMS / H"),
+         ("dam_break_2d", "front_rms_H", "front RMS / H"),
+         ("dam_break_2d", "plateau_err", "|plateau - Buchner| / (rho g H)"),
+         ("dam_break_2d", "noise", "noise / (rho g H)"),
+         ("dam_break_2d", "impact_time_err", "|impact time - Marrone| (t sqrt(g/H))"),
+         ("dam_break_2d", "p_rms_marrone", "RMS vs Marrone / (rho g H)")]
+
+
+def pareto(points):
+    """Indices of the points no other point beats in both cost and error (both minimised)."""
+    idx = sorted(range(len(points)), key=lambda i: (points[i][0], points[i][1]))
+    front, best = [], math.inf
+    for i in idx:
+        if points[i][1] < best:
+            front.append(i)
+            best = points[i][1]
+    return front
+
+
+def chart(records, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 3, figsize=(15, 8.5))
+    for ax, (case, key, name) in zip(axes.flat, CHART):
+        pts, labels, kinds = [], [], []
+        for r in records:
+            if r["case"] != case or key not in r["metrics"]:
+                continue
+            pts.append((r["core_seconds"], max(abs(r["metrics"][key]), 1e-4)))
+            labels.append(f"H/dx {r['H_over_dx']}" if r["study"] == "resolution" else r["label"].replace("ablation_", ""))
+            kinds.append(r["study"])
+        if not pts:
+            continue
+        for kind, marker, colour in (("resolution", "o", "tab:blue"), ("ablation", "s", "tab:orange")):
+            xs = [p[0] for p, k in zip(pts, kinds) if k == kind]
+            ys = [p[1] for p, k in zip(pts, kinds) if k == kind]
+            ax.scatter(xs, ys, marker=marker, color=colour, label=kind, zorder=3)
+        front = pareto(pts)
+        ax.plot([pts[i][0] for i in front], [pts[i][1] for i in front], "k--", lw=1, label="Pareto front", zorder=2)
+        for (x, y), lab in zip(pts, labels):
+            ax.annotate(lab, (x, y), fontsize=6, xytext=(3, 3), textcoords="offset points")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("cost (core-seconds)")
+        ax.set_ylabel(name)
+        ax.set_title(f"{case}: {key}", fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+    axes.flat[0].legend(fontsize=7)
+    fig.suptitle("Accuracy against cost (one rank, one thread; errors against Martin & Moyce, Buchner, Marrone)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+# --- tables ------------------------------------------------------------------------------------
+
+def fmt(v, digits=3):
+    if v is None:
+        return "–"
+    if isinstance(v, float):
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+def ablation_table(records):
+    lines = ["# Model ablation", "",
+             "Each term switched off or varied alone, at H/dx = 50, one rank. Cost: core-µs per particle-step and "
+             "its change against the full model (a term's share of step time is minus that change when it is "
+             "switched off). Errors as defined in metrics.py.", ""]
+    for case in STUDY:
+        rows = [r for r in records if r["case"] == case and r["study"] == "ablation"]
+        if not rows:
+            continue
+        full = next((r for r in rows if r["label"] == "ablation_full model"), None)
+        keys = ["front_rms_H", "front_lead_H"] + (["plateau_err", "noise", "hf_energy", "impact_peak_err",
+                                                   "impact_time_err", "p_rms_marrone", "p_min", "p_max"]
+                                                  if case == "dam_break_2d" else []) + ["min_pair_dx", "fragments", "stray_particles"]
+        lines += [f"## {case}", "", "| variant | status | core-µs/p-step | cost vs full | " + " | ".join(keys) + " |",
+                  "|---" * (4 + len(keys)) + "|"]
+        for r in rows:
+            share = (r["core_us_per_particle_step"] / full["core_us_per_particle_step"] - 1) if full else None
+            lines.append(f"| {r['label'].replace('ablation_', '')} | {r['status']} | {fmt(r['core_us_per_particle_step'])} | "
+                         f"{'' if share is None else f'{100 * share:+.1f} %'} | "
+                         + " | ".join(fmt(r["metrics"].get(k)) for k in keys) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def dt_bound(args):
+    """The engine's stability bound on a fixed dt, read from its refusal of a far too large dt."""
+    out = os.path.join(args.work, "dt_probe")
+    p = subprocess.run([engine(args), "run", os.path.join(CASES, "dam_break_2d.json"), "--out", out, "--quiet",
+                        "--set", "particle_spacing=0.04", "--set", "time.dt=1"], capture_output=True, text=True)
+    msg = p.stderr
+    import re
+    m = re.search(r"exceeds the stability bound ([0-9.eE+-]+) s", msg)
+    return p.returncode, msg.strip(), float(m.group(1)) if m else None
+
+
+def no_nan_in_outputs(run):
+    import glob
+    import h5py
+    import numpy as np
+    for line in open(os.path.join(run, "gauges.csv")):
+        if "nan" in line.lower() or "inf" in line.lower():
+            return False
+    for f in glob.glob(os.path.join(run, "particles_*.h5")):
+        with h5py.File(f, "r") as h:
+            for k in h:
+                if not np.all(np.isfinite(np.array(h[k]))):
+                    return False
+    return True
+
+
+def stability(args, records):
+    rows = []
+    abl = {r["label"].replace("ablation_", ""): r for r in records if r["case"] == "dam_break_2d" and r["study"] == "ablation"}
+    full, nod, nos = abl.get("full model"), abl.get("no delta-SPH"), abl.get("no shifting")
+    if full and nod and "hf_energy" in full["metrics"]:
+        if nod["metrics"].get("hf_energy") is not None:
+            ratio = nod["metrics"]["hf_energy"] / full["metrics"]["hf_energy"]
+            rows.append(("without delta-SPH: wall-pressure noise", f"high-frequency energy {ratio:.1f}x the delta-SPH run's; "
+                         f"noise {fmt(nod['metrics'].get('noise'))} vs {fmt(full['metrics'].get('noise'))} rho g H; "
+                         f"extremes {fmt(nod['metrics'].get('p_min'))} .. {fmt(nod['metrics'].get('p_max'))} vs "
+                         f"{fmt(full['metrics'].get('p_min'))} .. {fmt(full['metrics'].get('p_max'))}"))
+        else:
+            rows.append(("without delta-SPH: wall-pressure noise", f"run {nod['status']}"))
+    if full and nos:
+        rows.append(("without shifting: clumping and voids",
+                     f"min pair distance {fmt(nos['metrics'].get('min_pair_dx'))} dx vs {fmt(full['metrics'].get('min_pair_dx'))} dx; "
+                     f"fragments {nos['metrics'].get('fragments')} vs {full['metrics'].get('fragments')}; stray particles "
+                     f"{nos['metrics'].get('stray_particles')} vs {full['metrics'].get('stray_particles')}"))
+    rc, msg, bound = dt_bound(args)
+    rows.append(("fixed dt above the CFL bound", f"exit {rc} before the first step: \"{msg.splitlines()[-1] if msg else ''}\""))
+    if bound:
+        for frac in (0.99, 1.0):
+            r = run_case(args, "dam_break_2d", f"dt_edge_{frac}", ["particle_spacing=0.04", "time.end=1.92",
+                         f"time.dt={bound * frac:.9g}", "output.snapshot_interval=0.5"], "stability")
+            s = json.load(open(os.path.join(r["dir"], "summary.json")))
+            rows.append((f"fixed dt = {frac} x bound ({bound * frac:.3g} s), H/dx = 25, to t sqrt(g/H) = 6",
+                         f"{s['status']}{': ' + s['error'] if 'error' in s else ''}; outputs finite: {no_nan_in_outputs(r['dir'])}; "
+                         f"wall pressure {fmt(r['metrics'].get('p_min'))} .. {fmt(r['metrics'].get('p_max'))} rho g H"))
+    # long still water
+    r = run_case(args, "still_water_2d", "long_20s", ["time.end=20", "output.gauge_interval=0.05"], "stability")
+    summary, g = metrics.read_run(r["dir"])
+    import numpy as np
+    h0 = 0.5
+    late = g["t"] >= 18
+    p_ref = 1000 * 9.81 * h0
+    rows.append(("still water, 20 s (H/dx = 25)",
+                 f"{summary['status']}; surface {float(np.mean(g['surface'][late])):.4f} m (initial {h0}); "
+                 f"bottom pressure {float(np.mean(g['p_bottom'][late])) / p_ref:.4f} rho g h; "
+                 f"kinetic energy at the end {float(g['kinetic_energy'][-1]):.3g} J/m; "
+                 f"wall reflections {summary.get('wall_reflections')}, lost {summary.get('lost_particles')}"))
+    # violent impact: the resolution runs
+    for rr in records:
+        if rr["case"] == "dam_break_2d" and rr["study"] == "resolution" and "p_max" in rr["metrics"]:
+            rows.append((f"violent impact, H/dx = {rr['H_over_dx']}",
+                         f"wall pressure {fmt(rr['metrics']['p_min'])} .. {fmt(rr['metrics']['p_max'])} rho g H; "
+                         f"wall reflections {rr['wall_reflections']}"))
+    lines = ["# Stability where methods fail", "", "| scene | measured |", "|---|---|"]
+    lines += [f"| {a} | {b} |" for a, b in rows]
+    return "\n".join(lines) + "\n"
+
+
+def cheapest(records):
+    lines = ["# The cheapest run that meets each case's accuracy_target", ""]
+    for case in STUDY:
+        doc = json.load(open(os.path.join(CASES, case + ".json")))
+        target = {k: v for k, v in doc.get("accuracy_target", {}).items() if k != "basis"}
+        if not target:
+            continue
+        lines += [f"## {case}", "", f"target: {json.dumps(target)}", "",
+                  "| run | core-seconds | meets | " + " | ".join(target) + " |", "|---" * (3 + len(target)) + "|"]
+        ok = []
+        for r in sorted((r for r in records if r["case"] == case and r["study"] in ("resolution", "ablation")),
+                        key=lambda r: r["core_seconds"]):
+            vals = [r["metrics"].get(k if k != "min_pair_dx_below" else "min_pair_dx") for k in target]
+            meets = r["status"] == "completed" and all(
+                v is not None and (abs(v) <= b if k != "min_pair_dx_below" else 1 - v <= b)
+                for (k, b), v in zip(target.items(), vals))
+            if meets:
+                ok.append(r)
+            lines.append(f"| {r['label']} | {r['core_seconds']:.1f} | {'yes' if meets else 'no'} | " + " | ".join(fmt(v) for v in vals) + " |")
+        lines += ["", f"cheapest meeting the target: **{ok[0]['label']}** ({ok[0]['core_seconds']:.1f} core-s)" if ok
+                  else "no run meets the target", ""]
+    return "\n".join(lines)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--build", default=os.path.join(ROOT, "build"))
+    ap.add_argument("--work", default="/tmp/sph-study")
+    args = ap.parse_args()
+    os.makedirs(args.work, exist_ok=True)
+    os.makedirs(RESULTS, exist_ok=True)
+    records = resolution_runs(args) + ablation_runs(args)
+    out = [{k: v for k, v in r.items() if k != "dir"} for r in records]
+    path = os.path.join(RESULTS, "accuracy_vs_cost.json")
+    json.dump({"generated_by": "tests/validation/study.py", "runs": out}, open(path, "w"), indent=1)
+    chart(records, os.path.join(RESULTS, "accuracy_vs_cost.png"))
+    open(os.path.join(RESULTS, "ablation.md"), "w").write(ablation_table(records))
+    open(os.path.join(RESULTS, "cheapest.md"), "w").write(cheapest(records))
+    open(os.path.join(RESULTS, "stability.md"), "w").write(stability(args, records))
+    print(f"wrote {RESULTS}/accuracy_vs_cost.json ({len(out)} runs), its chart and tables")
+
+
+if __name__ == "__main__":
+    main()
