@@ -98,19 +98,16 @@ GaugePartials gauge_partials(const Solver<D>& s, const std::vector<io::GaugeSpec
       const double s2 = K.support * K.support;
       const auto& rho = s.rho();
       const auto& pr = s.pressure();
-      const std::uint32_t c = s.lattice().cell_of(g.position.data());
-      if (c >= s.lattice().cell_count()) continue;
-      const auto& cl = s.cells();
-      for (const std::int64_t off : s.lattice().row_offsets()) {
-        const auto c0 = static_cast<std::size_t>(static_cast<std::int64_t>(c) + off);
-        for (std::uint32_t j = cl.start[c0]; j < cl.start[c0 + 3]; ++j) {
-          double r2 = 0;
-          for (int a = 0; a < D; ++a) r2 += (X[a][j] - g.position[a]) * (X[a][j] - g.position[a]);
-          if (r2 >= s2 || !s.owned(j)) continue;  // each particle counted by its owner only
-          const double w = K.value(std::sqrt(r2)) * s.mass()[j] / rho[j];
-          out.num[k].add(w * pr[j]);
-          out.den[k].add(w);
-        }
+      // A plain pass over the local particles: independent of the cell window, and the exact sums
+      // make the order irrelevant.
+      for (std::uint32_t j = 0; j < s.size(); ++j) {
+        if (!s.owned(j)) continue;  // each particle counted by its owner only
+        double r2 = 0;
+        for (int a = 0; a < D; ++a) r2 += (X[a][j] - g.position[a]) * (X[a][j] - g.position[a]);
+        if (r2 >= s2) continue;
+        const double w = K.value(std::sqrt(r2)) * s.mass()[j] / rho[j];
+        out.num[k].add(w * pr[j]);
+        out.den[k].add(w);
       }
     } else if (g.kind == "kinetic_energy") {
       for (const std::uint32_t i : s.fluid_index()) {

@@ -1,6 +1,9 @@
 // Cell list on a fixed global lattice. The lattice is a property of the case (origin, cell size,
 // dimensions), never of the decomposition, so every rank sees the same cells and the same
 // canonical neighbour order: stencil cells in a fixed order, particles in a cell by their key.
+// A rank stores cells only for a window of that lattice: the box of cells its particles occupy
+// (Lattice::window). Cells are still found with the global lattice's arithmetic, and row-major
+// order restricted to a box is the global order, so a window changes no result.
 #pragma once
 
 #include <algorithm>
@@ -13,9 +16,10 @@ namespace sph {
 
 template <int D>
 struct Lattice {
-  std::array<double, D> origin{};  // lower corner of cell (0, ..)
+  std::array<double, D> origin{};  // lower corner of global cell (0, ..)
   double cell = 1;                 // edge length, >= kernel support
   std::array<int, D> dims{};       // includes one padding layer on every side
+  std::array<int, D> offset{};     // a window: global cell coordinates of this lattice's cell (0, ..)
 
   std::size_t cell_count() const {
     std::size_t n = 1;
@@ -27,12 +31,30 @@ struct Lattice {
   std::uint32_t cell_of(const double* pos) const {
     std::size_t idx = 0, stride = 1;
     for (int a = 0; a < D; ++a) {
-      const double f = std::floor((pos[a] - origin[a]) / cell);
+      const double f = std::floor((pos[a] - origin[a]) / cell) - offset[a];
       if (!(f >= 1 && f <= dims[a] - 2)) return static_cast<std::uint32_t>(cell_count());
       idx += static_cast<std::size_t>(f) * stride;
       stride *= static_cast<std::size_t>(dims[a]);
     }
     return static_cast<std::uint32_t>(idx);
+  }
+  // The window of this (global) lattice that holds the given points, with one padding layer on
+  // every side; never larger than the lattice. Points outside the lattice's interior stay outside.
+  Lattice window(std::size_t n, const std::array<const double*, D>& pos) const {
+    Lattice w = *this;
+    for (int a = 0; a < D; ++a) {
+      int lo = dims[a] - 2, hi = 1;
+      for (std::size_t i = 0; i < n; ++i) {
+        const double f = std::floor((pos[a][i] - origin[a]) / cell) - offset[a];
+        if (!(f >= 1 && f <= dims[a] - 2)) continue;
+        lo = std::min(lo, static_cast<int>(f));
+        hi = std::max(hi, static_cast<int>(f));
+      }
+      if (lo > hi) lo = hi = 1;
+      w.offset[a] = offset[a] + lo - 1;
+      w.dims[a] = hi - lo + 3;
+    }
+    return w;
   }
   // Offsets of the first cell of each stencil row (x-runs of three cells), in canonical order.
   std::vector<std::int64_t> row_offsets() const {

@@ -161,7 +161,7 @@ Solver<D>::Solver(const io::CaseConfig& cfg) {
     lat.origin[a] = lo - lat.cell;
     lat.dims[a] = static_cast<int>(std::ceil((hi - lo) / lat.cell)) + 2;
   }
-  for (auto& g : ghosts_) g.node_cell = lat.cell_of(g.node.data());
+  global_ = lat;
 
   wall_layers_ = layers;
   const std::size_t n = key_.size();
@@ -194,6 +194,19 @@ void Solver<D>::sort_particles() {
   const std::size_t n = key_.size();
   std::array<const double*, D> pos;
   for (int a = 0; a < D; ++a) pos[a] = x_[a].data();
+  // Cells only where the particles are: the window of the global lattice that holds every local
+  // particle and the interpolation node of every local ghost.
+  {
+    std::array<std::vector<double>, D> pts;
+    for (int a = 0; a < D; ++a) {
+      pts[a].assign(x_[a].begin(), x_[a].end());
+      for (std::size_t i = 0; i < n; ++i)
+        if (ghost_ref_[i] >= 0) pts[a].push_back(ghosts_[static_cast<std::size_t>(ghost_ref_[i])].node[a]);
+    }
+    std::array<const double*, D> pp;
+    for (int a = 0; a < D; ++a) pp[a] = pts[a].data();
+    cells_.lattice = global_.window(pts[0].size(), pp);
+  }
   cells_.build(n, pos, key_.data());
   const auto& ord = cells_.order;
   std::vector<double> sd;
@@ -221,6 +234,8 @@ void Solver<D>::sort_particles() {
     if (!owned_[i]) continue;  // halo copies: neighbours only, computed by their owners
     if (ghost_ref_[i] >= 0) {
       ghost_idx_.push_back(static_cast<std::uint32_t>(i));
+      auto& gn = ghosts_[static_cast<std::size_t>(ghost_ref_[i])];
+      gn.node_cell = cells_.lattice.cell_of(gn.node.data());
     } else if (cells_.cell[i] == outside) {
       lost_flag_[i] = 1;  // left the lattice: frozen, kept for output, counted as lost
       ++lost_;

@@ -98,8 +98,9 @@ class Solver {
   // Halo width the comm layer must provide: the Verlet radius, and for a ghost the distance to
   // its interpolation node plus the kernel support.
   double halo_width() const;
-  double lattice_lo(int a) const { return cells_.lattice.origin[a] + cells_.lattice.cell; }
-  double lattice_hi(int a) const { return cells_.lattice.origin[a] + (cells_.lattice.dims[a] - 1) * cells_.lattice.cell; }
+  // The case's global lattice (its interior is the domain the decomposition divides).
+  double lattice_lo(int a) const { return global_.origin[a] + global_.cell; }
+  double lattice_hi(int a) const { return global_.origin[a] + (global_.dims[a] - 1) * global_.cell; }
 
   // Builds fluid particles (hydrostatic), ghost walls and their nodes, the lattice.
   explicit Solver(const io::CaseConfig& cfg);
@@ -118,6 +119,7 @@ class Solver {
   // --- state access (sorted storage; fluid and ghost particles interleaved by cell) ---
   const SolverParams& params() const { return p_; }
   const Kernel<D>& kernel() const { return kernel_; }
+  // The window of the global lattice that this rank's cells cover (see cells()).
   const Lattice<D>& lattice() const { return cells_.lattice; }
   const CellList<D>& cells() const { return cells_; }
   double time() const { return t_; }
@@ -171,6 +173,7 @@ class Solver {
 
   SolverParams p_;
   Kernel<D> kernel_;
+  Lattice<D> global_;  // the case's lattice; cells_ holds the window of it the particles occupy
   CellList<D> cells_;
   io::Box tank_;
   bool open_top_ = false;

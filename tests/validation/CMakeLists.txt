@@ -10,3 +10,14 @@ target_compile_definitions(sph-engine-tests PRIVATE
 add_dependencies(sph-engine-tests sph-engine)
 gtest_discover_tests(sph-engine-tests TEST_FILTER "Cli*" PROPERTIES LABELS unit TIMEOUT 120)
 gtest_discover_tests(sph-engine-tests TEST_FILTER "Validation*" PROPERTIES LABELS validation TIMEOUT 600)
+
+# Stability where methods fail (CI-sized; the full study is tests/validation/study.py). Each runs
+# the engine on short cases and asserts what the study measured, with the tolerances argued in
+# the README. Needs Debian's python3-numpy and python3-h5py.
+foreach(check delta_noise shifting_order dt_edge still_water_long impact_bounded)
+  add_test(NAME Validation.Stability.${check}
+           COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/stability_checks.py $<TARGET_FILE:sph-engine> ${check}
+                   ${CMAKE_CURRENT_BINARY_DIR}/stability_${check})
+  set_tests_properties(Validation.Stability.${check} PROPERTIES LABELS validation TIMEOUT 600
+    ENVIRONMENT "SPH_SHARED_DIR=${PROJECT_SOURCE_DIR}/../shared")
+endforeach()

@@ -87,7 +87,8 @@ def run_case(args, case, label, sets, study, switches=None, level=None, order=Fa
         "wall_reflections": summary.get("wall_reflections", 0), "lost_particles": summary.get("lost_particles", 0),
         "dir": out,
     }
-    rec["metrics"] = metrics.run_metrics(out, order=order) if summary["status"] == "completed" else {}
+    # an unstable run keeps the metrics of the part it ran (its final snapshot is not written)
+    rec["metrics"] = metrics.run_metrics(out, order=order)
     return rec
 
 

@@ -1,0 +1,144 @@
+#!/usr/bin/python3
+"""CI-sized stability checks (ctest label validation): where methods fail, measured on runs short
+enough for CI. The tolerances are argued in the README from the full study (study.py); each check
+prints what it measured.
+    stability_checks.py ENGINE CHECK WORKDIR
+CHECK: delta_noise | shifting_order | dt_edge | still_water_long | impact_bounded
+"""
+import glob
+import json
+import os
+import re
+import subprocess
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import metrics  # noqa: E402
+
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
+DAM = os.path.join(ROOT, "engine", "cases", "dam_break_2d.json")
+STILL = os.path.join(ROOT, "engine", "cases", "still_water_2d.json")
+# H/dx = 25, to t sqrt(g/H) = 6 (first impact and the plateau window)
+DAM_SETS = ["particle_spacing=0.04", "time.end=1.92", "output.gauge_interval=0.001", "output.snapshot_interval=0"]
+
+
+def run(engine, case, out, sets):
+    cmd = [engine, "run", case, "--out", out, "--quiet"]
+    for s in sets:
+        cmd += ["--set", s]
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    return p.returncode, p.stderr
+
+
+def finite_outputs(out):
+    import h5py
+    import numpy as np
+    text = open(os.path.join(out, "gauges.csv")).read().lower()
+    if "nan" in text or "inf" in text:
+        return False
+    for f in glob.glob(os.path.join(out, "particles_*.h5")):
+        with h5py.File(f, "r") as h:
+            if not all(np.all(np.isfinite(np.array(h[k]))) for k in h):
+                return False
+    return True
+
+
+def check(cond, what):
+    print(("ok:   " if cond else "FAIL: ") + what)
+    return cond
+
+
+def delta_noise(engine, work):
+    # Without the delta-SPH term the wall pressure is far noisier; at this resolution the run
+    # even blows up, and must be reported as unstable (exit 3), never as silent NaN.
+    rc_d, _ = run(engine, DAM, f"{work}/delta", DAM_SETS)
+    rc_n, err = run(engine, DAM, f"{work}/nodelta", DAM_SETS + ["physics.delta_sph=0"])
+    md, mn = metrics.run_metrics(f"{work}/delta"), metrics.run_metrics(f"{work}/nodelta")
+    print(f"delta-SPH: exit {rc_d}, wall pressure {md.get('p_min'):.2f} .. {md.get('p_max'):.2f} rho g H, noise {md.get('noise')}")
+    print(f"no delta:  exit {rc_n}, wall pressure {mn.get('p_min'):.2f} .. {mn.get('p_max'):.2f} rho g H; {err.strip()}")
+    ok = check(rc_d == 0, "the delta-SPH run completes")
+    ok &= check(rc_n in (0, 3), "the run without delta-SPH completes or is reported unstable (exit 3)")
+    ok &= check(finite_outputs(f"{work}/nodelta"), "no NaN or Inf in its outputs")
+    span = lambda m: m["p_max"] - m["p_min"]
+    ok &= check(span(mn) > 1.5 * span(md), f"pressure extremes without delta-SPH span {span(mn):.1f} > 1.5 x {span(md):.1f} rho g H")
+    return ok
+
+
+def shifting_order(engine, work):
+    # Without shifting the particle order degrades until the run fails at the impact: clumping is
+    # measured on a shorter run (the front's run-up), then the full run must fail cleanly.
+    short = ["particle_spacing=0.04", "time.end=0.6", "output.snapshot_interval=0"]
+    run(engine, DAM, f"{work}/shift", short)
+    run(engine, DAM, f"{work}/noshift", short + ["physics.shifting=false"])
+    dx = 0.04
+    a, b = metrics.particle_order(f"{work}/shift", dx), metrics.particle_order(f"{work}/noshift", dx)
+    print(f"with shifting:    {a}")
+    print(f"without shifting: {b}")
+    # measured: 0.69 dx with shifting, 0.21 dx without (H/dx = 25, t = 0.6 s)
+    ok = check(a["min_pair_dx"] > 0.5, "with shifting no pair comes closer than 0.5 dx")
+    ok &= check(b["min_pair_dx"] < 0.5 * a["min_pair_dx"], "without shifting the closest pair is less than half as far (clumping)")
+    rc, err = run(engine, DAM, f"{work}/noshift_long", DAM_SETS + ["physics.shifting=false"])
+    print(f"without shifting to t sqrt(g/H) = 6: exit {rc}; {err.strip()}")
+    ok &= check(rc in (0, 3), "completes or is reported unstable (exit 3)")
+    if rc == 3:
+        ok &= check(bool(re.search(r"at step \d+, t = .* particle \d+ at \(", err)), "the report names the step and the particle")
+    ok &= check(finite_outputs(f"{work}/noshift_long"), "no NaN or Inf in its outputs")
+    return ok
+
+
+def dt_edge(engine, work):
+    rc, err = run(engine, DAM, f"{work}/probe", ["particle_spacing=0.04", "time.dt=1"])
+    m = re.search(r"exceeds the stability bound ([0-9.eE+-]+) s", err)
+    ok = check(rc == 2 and m is not None, f"dt = 1 s is refused before the run (exit {rc}): {err.strip()}")
+    if not m:
+        return False
+    bound = float(m.group(1))
+    ok &= check(not os.path.exists(f"{work}/probe/gauges.csv"), "nothing was run")
+    rc, err = run(engine, DAM, f"{work}/edge", ["particle_spacing=0.04", "time.end=1.92", f"time.dt={0.999 * bound:.9g}",
+                                                "output.snapshot_interval=0.4"])
+    s = json.load(open(f"{work}/edge/summary.json"))
+    print(f"dt = 0.999 x {bound:.4g} s: exit {rc}, status {s['status']}, {s.get('error', '')}")
+    ok &= check(rc in (0, 3) and s["status"] in ("completed", "unstable"), "stable, or reported unstable (exit 3)")
+    if rc == 3:
+        ok &= check("step" in s.get("error", "") and "particle" in s.get("error", ""), "the report names the step and the particle")
+    ok &= check(finite_outputs(f"{work}/edge"), "no NaN or Inf written into the outputs")
+    return ok
+
+
+def still_water_long(engine, work):
+    import numpy as np
+    rc, err = run(engine, STILL, f"{work}/still", ["particle_spacing=0.04", "time.end=20", "output.gauge_interval=0.05",
+                                                  "output.snapshot_interval=5"])
+    s, g = metrics.read_run(f"{work}/still")
+    dx, h, rho_g_h = 0.04, 0.5, 1000 * 9.81 * 0.5
+    early, late = (g["t"] >= 2) & (g["t"] <= 4), g["t"] >= 18
+    # the surface gauge reads the top particle centres, dx/2 below the water line at rest
+    surf0, surf = float(np.mean(g["surface"][early])), float(np.mean(g["surface"][late]))
+    pb = float(np.mean(g["p_bottom"][late])) / rho_g_h
+    ke = float(np.max(g["kinetic_energy"][late]))
+    print(f"exit {rc}; surface {surf0:.5f} m at t in [2, 4], {surf:.5f} m at [18, 20]; bottom pressure {pb:.4f} rho g h; "
+          f"kinetic energy at most {ke:.3g} J/m over [18, 20]; wall reflections {s['wall_reflections']}, lost {s['lost_particles']}")
+    ok = check(rc == 0, "20 s of still water complete")
+    ok &= check(abs(surf - surf0) < 0.1 * dx, "no drift: the surface moves less than 0.1 dx between [2, 4] and [18, 20]")
+    ok &= check(abs(surf + dx / 2 - h) < 0.05 * dx, "the water line stays at 0.5 m")
+    ok &= check(abs(pb - 1) < 0.05, "the bottom pressure stays within 5 % of rho g h at this coarse H/dx = 12.5")
+    ok &= check(ke < 1e-4 * rho_g_h * h * 1.0, "the kinetic energy stays below 1e-4 of the potential-energy scale")
+    ok &= check(s["wall_reflections"] == 0 and s["lost_particles"] == 0, "no particle entered a wall")
+    return ok
+
+
+def impact_bounded(engine, work):
+    rc, _ = run(engine, DAM, f"{work}/impact", DAM_SETS[:-1] + ["output.snapshot_interval=0.96"])
+    m = metrics.run_metrics(f"{work}/impact")
+    print(f"exit {rc}; wall pressure {m['p_min']:.2f} .. {m['p_max']:.2f} rho g H; plateau {m.get('plateau'):.3f}")
+    ok = check(rc == 0, "the impact run completes")
+    ok &= check(-10 < m["p_min"] and m["p_max"] < 10, "the wall pressure stays within +-10 rho g H")
+    ok &= check(abs(m["plateau_err"]) < 0.1, "the plateau is within 0.1 rho g H of Buchner's")
+    ok &= check(finite_outputs(f"{work}/impact"), "the outputs are finite")
+    return ok
+
+
+if __name__ == "__main__":
+    engine, name, work = sys.argv[1], sys.argv[2], sys.argv[3]
+    os.makedirs(work, exist_ok=True)
+    sys.exit(0 if globals()[name](engine, work) else 1)
