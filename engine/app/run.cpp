@@ -286,6 +286,8 @@ class Runner {
     MPI_Reduce(&lost, &lost_all, 1, MPI_LONG, MPI_SUM, 0, MPI_COMM_WORLD);
     unsigned long long refl = solver_.wall_reflections(), refl_all = 0;
     MPI_Reduce(&refl, &refl_all, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, 0, MPI_COMM_WORLD);
+    unsigned long long exc = solver_.density_excursions(), exc_all = 0;
+    MPI_Reduce(&exc, &exc_all, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, 0, MPI_COMM_WORLD);
     // Telemetry cost: the largest time and the largest share of any rank's step time.
     double tel_max[2] = {0, 0};
     {
@@ -319,6 +321,7 @@ class Runner {
     s["core_us_per_particle_step"] = loop_max * ranks * 1e6 / (static_cast<double>(solver_.n_fluid()) * steps);
     s["peak_rss_mib"] = static_cast<double>(peak_rss_kib()) / 1024.0;
     s["wall_reflections"] = refl_all;
+    s["density_excursions"] = exc_all;
     s["lost_particles"] = lost_all;
     s["snapshots"] = snapshots_;
     if (bad) {

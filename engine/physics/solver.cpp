@@ -17,7 +17,12 @@ namespace {
 
 constexpr int vertical_axis = 1;     // y is vertical in 2D and 3D
 constexpr double visc_eps = 0.01;    // ε of π_ij's regularisation, in units of h²
-constexpr double density_band = 0.3; // |ρ/ρ0 - 1| above this is unstable
+// Stability (check_stability): |ρ/ρ0 - 1| above density_band is unstable for a particle in the
+// bulk; a free-surface or splash particle (few neighbours: the tip of a jet along a wall) may
+// leave that band, and is counted, until it leaves the hard band. Each test is one particle's,
+// so the verdict does not depend on the decomposition.
+constexpr double density_band = 0.3;
+constexpr double density_hard_band = 1.0;  // ρ outside (0, 2ρ0]: unstable for any particle
 constexpr double lost_fraction_limit = 0.01;
 constexpr double shift_A = 2.0;      // A of the shifting diffusion D = A h |u| dt (Lind et al. 2012)
 constexpr double surface_lambda = 0.75, isolated_lambda = 0.2;  // Marrone et al. 2010 thresholds
@@ -654,6 +659,7 @@ double Solver<D>::step() {
   // Predictor: half step with the rates at t^n.
   compute_rates(false);
   double disp2 = 0;
+  std::uint32_t fastest = 0;
   for (const std::uint32_t i : fluid_idx_) {
     double d2 = 0;
     for (int a = 0; a < D; ++a) {
@@ -662,15 +668,17 @@ double Solver<D>::step() {
       u_[a][i] = u0_[a][i] + 0.5 * dt * acc_[a][i];
       d2 += dxa * dxa;
     }
-    disp2 = std::max(disp2, d2);
+    if (d2 > disp2) {
+      disp2 = d2;
+      fastest = i;
+    }
     rho_[i] = rho0_[i] + 0.5 * dt * drho_[i];
     pres_[i] = terms::pressure_from_density(rho_[i], p_.rho0, c2);
   }
-  // Checked on each rank's own particles, with no reduction: a rank that finds a violation throws,
-  // and a failing rank stops the whole job (app/main.cpp).
-  if (std::sqrt(disp2) > 0.5 * skin_)
-    throw std::runtime_error("time step too large for the neighbour-list skin: a particle moved " +
-                             std::to_string(std::sqrt(disp2)) + " m in half a step");
+  // Checked on each rank's own particles, with no reduction: a particle that outran the
+  // neighbour-list skin makes the step invalid, and check_stability reports it (exit 3).
+  skin_violation_ = std::sqrt(disp2) > 0.5 * skin_ ? std::optional<std::uint32_t>(fastest) : std::nullopt;
+  if (skin_violation_) skin_violation_gid_ = gid(fastest);
   refresh(group_state);
 
   // Corrector: rates at t^{n+1/2}; φ^{n+1} = φ^n + dt F^{n+1/2}, r^{n+1} = r^n + dt u^{n+1/2}.
@@ -725,12 +733,27 @@ std::optional<Instability> Solver<D>::check_stability() const {
       worst = ins;
     }
   };
+  if (skin_violation_) {
+    // the storage may have been re-sorted since: find the particle by its id
+    for (const std::uint32_t i : fluid_idx_)
+      if (gid(i) == skin_violation_gid_) consider(i, "a particle outran the neighbour-list skin in half a step");
+  }
+  std::size_t excursions = 0;
+  const double c0_2 = p_.c0 * p_.c0;
   for (const std::uint32_t i : fluid_idx_) {
+    double u2 = 0;
+    for (int a = 0; a < D; ++a) u2 += u_[a][i] * u_[a][i];
+    if (u2 > c0_2) consider(i, "flow faster than the speed of sound c0");
     bool finite = std::isfinite(rho_[i]);
     for (int a = 0; a < D; ++a) finite = finite && std::isfinite(x_[a][i]) && std::isfinite(u_[a][i]);
+    const double dev = std::abs(rho_[i] / p_.rho0 - 1.0);
+    const bool surface = lambda_[i] < surface_lambda || near_surface_[i];
     if (!finite) consider(i, "non-finite state (NaN or Inf)");
-    else if (std::abs(rho_[i] / p_.rho0 - 1.0) > density_band) consider(i, "density outside the band [0.7, 1.3] rho0");
+    else if (dev > density_hard_band) consider(i, "density outside the band (0, 2] rho0");
+    else if (dev > density_band && !surface) consider(i, "density outside the band [0.7, 1.3] rho0 in the bulk");
+    else if (dev > density_band) ++excursions;
   }
+  excursions_ += excursions;
   if (!worst && static_cast<double>(lost_) > lost_fraction_limit * static_cast<double>(n_fluid_)) {
     for (std::size_t i = 0; i < key_.size(); ++i)
       if (lost_flag_[i] && owned_[i]) consider(static_cast<std::uint32_t>(i), "bulk loss of particles (more than 1% left the domain)");

@@ -115,6 +115,9 @@ class Solver {
 
   // First unstable particle (NaN/Inf, density outside the band, too many lost), if any.
   std::optional<Instability> check_stability() const;
+  // Particle-checks of free-surface particles found outside the density band [0.7, 1.3] rho0
+  // (see check_stability), summed over the run.
+  std::uint64_t density_excursions() const { return excursions_; }
 
   // --- state access (sorted storage; fluid and ghost particles interleaved by cell) ---
   const SolverParams& params() const { return p_; }
@@ -173,6 +176,9 @@ class Solver {
 
   SolverParams p_;
   Kernel<D> kernel_;
+  mutable std::uint64_t excursions_ = 0;
+  std::optional<std::uint32_t> skin_violation_;  // set by step(), reported by check_stability()
+  std::uint64_t skin_violation_gid_ = 0;
   Lattice<D> global_;  // the case's lattice; cells_ holds the window of it the particles occupy
   CellList<D> cells_;
   io::Box tank_;
