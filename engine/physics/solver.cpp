@@ -442,9 +442,11 @@ void Solver<D>::density_gradient_pass() {
       for (int b = a; b < D; ++b, ++c) Bm(a, b) = Bm(b, a) = ai[c];
     const double lam = min_eigenvalue<D>(Bm);
     lambda_[i] = lam;
-    // L_i = B_i^{-1} (seed eq. 6); for a particle with a nearly empty support B is singular,
-    // and the plain (unrenormalised) gradient is used instead.
-    Mat L = lam > 1e-3 ? Mat(Bm.inverse()) : Mat::Identity();
+    // L_i = B_i^{-1} (seed eq. 6). For a splash particle (λ below the isolated threshold) B is
+    // nearly singular and its inverse would amplify the gradient up to 1/λ: such a particle's
+    // δ-SPH term would then drive its density away (measured: a jet particle on the ceiling
+    // reaching the speed of sound). It uses the plain (unrenormalised) gradient instead.
+    Mat L = lam >= isolated_lambda ? Mat(Bm.inverse()) : Mat::Identity();
     Eigen::Matrix<double, D, 1> Gv, Nv;
     for (int a = 0; a < D; ++a) {
       Gv(a) = ai[NB + a];

@@ -27,6 +27,10 @@ Wall pressure (dam_break_2d), all as p/(rho g H), time as t sqrt(g/H):
     p_rms_marrone RMS of (running mean, window 0.1) of the upper sensor minus Marrone's H/dx = 320
                   curve, over [2, 6]
     p_min, p_max  the extremes of both sensors over the run (boundedness of the impact)
+Still water (still_water_2d), over the last 10 % of the run against the first settled second
+(t in [1, 2]):
+    hydrostatic_err   |mean bottom pressure / (rho g h) - 1| at the end
+    surface_drift_dx  |change of the surface elevation| / dx
 Particle order (any case, from the final snapshot):
     min_pair_dx   the smallest fluid-fluid distance over the particle spacing (clumping)
     fragments     connected groups of fluid particles (links shorter than 1.5 dx) with at least
@@ -141,6 +145,22 @@ def pressure_metrics(case, gauges):
     return out
 
 
+def still_water_metrics(case, gauges):
+    if "p_bottom" not in gauges or "surface" not in gauges:
+        return {}
+    b = case["fluid_blocks"][0]
+    h = b["max"][1] - b["min"][1]
+    g = math.sqrt(sum(c * c for c in case["gravity"]))
+    t = gauges["t"]
+    end = t >= 0.9 * t[-1]
+    early = (t >= 1) & (t <= 2)
+    if not early.any():
+        return {}
+    p = float(np.mean(gauges["p_bottom"][end])) / (case["fluid"]["density"] * g * h)
+    drift = abs(float(np.mean(gauges["surface"][end]) - np.mean(gauges["surface"][early])))
+    return {"hydrostatic_err": abs(p - 1), "surface_drift_dx": drift / case["particle_spacing"]}
+
+
 def final_snapshot(run):
     files = sorted(glob.glob(os.path.join(run, "particles_*.h5")))
     return files[-1] if files else None
@@ -208,6 +228,7 @@ def run_metrics(run, order=False):
     if any(gg["kind"] == "front" for gg in case["gauges"]):
         m.update(front_metrics(case, gauges))
     m.update(pressure_metrics(case, gauges))
+    m.update(still_water_metrics(case, gauges))
     if order:
         m.update(particle_order(run, case["particle_spacing"]))
     return m

@@ -38,6 +38,9 @@ STUDY = {
     # t sqrt(g/H) = 6: past the first impact and the plateau window [3, 5]
     "dam_break_2d": {"H": 1.0, "sets": ["time.end=1.92", "output.gauge_interval=0.001"],
                      "levels": [25, 50, 71, 100], "ablation_level": 50},
+    # 5 s: settling and the first seconds of rest (the 20 s run is in the stability table)
+    "still_water_2d": {"H": 0.5, "sets": ["time.end=5", "output.gauge_interval=0.01"],
+                       "levels": [12.5, 25, 50], "ablation_level": None},
 }
 
 # Model ablation: each term switched off or varied, one at a time, against the shipped model.
@@ -97,7 +100,7 @@ def resolution_runs(args):
     for case, st in STUDY.items():
         for lv in st["levels"]:
             dx = st["H"] / lv
-            recs.append(run_case(args, case, f"H_dx_{lv}", st["sets"] + [f"particle_spacing={dx:.9g}"], "resolution",
+            recs.append(run_case(args, case, f"H_dx_{lv:g}", st["sets"] + [f"particle_spacing={dx:.9g}"], "resolution",
                                  level=lv))
     return recs
 
@@ -106,6 +109,8 @@ def ablation_runs(args):
     recs = []
     for case, st in STUDY.items():
         lv = st["ablation_level"]
+        if lv is None:
+            continue
         dx = st["H"] / lv
         for label, sw in ABLATION:
             sets = st["sets"] + [f"particle_spacing={dx:.9g}"] + [f"{k}={json.dumps(v)}" for k, v in sw.items()]
@@ -120,7 +125,8 @@ CHART = [("martin_moyce_2d", "front_rms_H", "front RMS / H"),
          ("dam_break_2d", "plateau_err", "|plateau - Buchner| / (rho g H)"),
          ("dam_break_2d", "noise", "noise / (rho g H)"),
          ("dam_break_2d", "impact_time_err", "|impact time - Marrone| (t sqrt(g/H))"),
-         ("dam_break_2d", "p_rms_marrone", "RMS vs Marrone / (rho g H)")]
+         ("dam_break_2d", "p_rms_marrone", "RMS vs Marrone / (rho g H)"),
+         ("still_water_2d", "hydrostatic_err", "|p_bottom / (rho g h) - 1|")]
 
 
 def pareto(points):
@@ -139,7 +145,7 @@ def chart(records, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 3, figsize=(15, 8.5))
+    fig, axes = plt.subplots(2, 4, figsize=(19, 8.5))
     for ax, (case, key, name) in zip(axes.flat, CHART):
         pts, labels, kinds = [], [], []
         for r in records:
@@ -164,6 +170,8 @@ def chart(records, path):
         ax.set_ylabel(name)
         ax.set_title(f"{case}: {key}", fontsize=10)
         ax.grid(True, which="both", alpha=0.3)
+    for ax in list(axes.flat)[len(CHART):]:
+        ax.axis("off")
     axes.flat[0].legend(fontsize=7)
     fig.suptitle("Accuracy against cost (one rank, one thread; errors against Martin & Moyce, Buchner, Marrone)")
     fig.tight_layout()
