@@ -681,7 +681,7 @@ void read_telemetry(Reader& r, ObjectReader& root, CaseConfig& cfg) {
 const std::vector<std::string>& accuracy_metrics() {
   static const std::vector<std::string> names = {"front_rms_H",   "front_lead_H",    "plateau_err",
                                                  "noise",         "impact_peak_err", "impact_time_err",
-                                                 "p_rms_marrone", "min_pair_dx_below", "hydrostatic_err",
+                                                 "p_rms_marrone", "p_rms_marrone_low", "min_pair_dx_below", "hydrostatic_err",
                                                  "surface_drift_dx"};
   return names;
 }

@@ -8,7 +8,7 @@ build=${1:-$here/build}
 shift || true
 out=$(mktemp -d)
 /usr/bin/time -f "%M" -o "$out/rss_kib" "$build/bin/sph-engine" run "$here/engine/cases/dam_break_2d.json" \
-  --out "$out" --quiet --set time.end=0.5 --set output.snapshot_interval=0 --set output.gauge_interval=0.05 "$@"
+  --out "$out" --quiet --set particle_spacing=0.01 --set time.end=0.5 --set output.snapshot_interval=0 --set output.gauge_interval=0.05 "$@"
 /usr/bin/python3 - "$out" <<'PY'
 import json, sys
 d = sys.argv[1]

@@ -10,7 +10,7 @@ build=${1:-$here/build}
 shift || true
 flags=(--oversubscribe)
 [ "$(id -u)" -eq 0 ] && flags+=(--allow-run-as-root)
-common=(run "$here/engine/cases/dam_break_2d.json" --quiet --set time.end=0.5 --set output.snapshot_interval=0
+common=(run "$here/engine/cases/dam_break_2d.json" --quiet --set particle_spacing=0.01 --set time.end=0.5 --set output.snapshot_interval=0
         --set output.gauge_interval=0.05 "$@")
 o1=$(mktemp -d) o2=$(mktemp -d)
 "$build/bin/sph-engine" "${common[@]}" --out "$o1"

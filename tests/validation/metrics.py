@@ -19,13 +19,14 @@ Wall pressure (dam_break_2d), all as p/(rho g H), time as t sqrt(g/H):
     plateau_err   plateau minus the mean of Buchner's experiment over [3, 5]
     noise         RMS of the low sensor about its running mean (window 0.2) over [3, 5]
     hf_energy     mean square of the same deviation over [2, 6]: the high-frequency energy
-    impact_peak_err, impact_time_err
-                  the first impact at the upper sensor (0.267H, Marrone's P1 as the reference
-                  file places it), on its running mean (window 0.1): the maximum over [2, 3.5],
-                  and the time it first exceeds 0.3, minus those of Marrone's delta-SPH at
-                  H/dx = 320 (raw spikes are in p_min and p_max)
-    p_rms_marrone RMS of (running mean, window 0.1) of the upper sensor minus Marrone's H/dx = 320
-                  curve, over [2, 6]
+    impact_time_err  the time the low sensor's running mean (window 0.1) first exceeds 0.3,
+                     minus the time Buchner's data first does (positive: late)
+    impact_peak_err  the maximum of that running mean over [2, 3.5] minus Buchner's maximum there
+                     (raw spikes are in p_min and p_max)
+    p_rms_marrone    RMS of the running mean (window 0.1) of the upper sensor (0.267H, Marrone's
+                     P1 as the reference file places it) minus Marrone's delta-SPH at H/dx = 320,
+                     over [2, 6]; p_rms_marrone_low the same with the low sensor (the file warns
+                     that the sensor elevations were not verified against the paper)
     p_min, p_max  the extremes of both sensors over the run (boundedness of the impact)
 Still water (still_water_2d), over the last 10 % of the run against the first settled second
 (t in [1, 2]):
@@ -122,23 +123,28 @@ def pressure_metrics(case, gauges):
         out["noise"] = float(np.sqrt(np.mean(dev[win] ** 2)))
         hf = (ts >= 2) & (ts <= 6)
         out["hf_energy"] = float(np.mean(dev[hf] ** 2))
+    # the first impact on the low sensor against Buchner's experiment, on running means
+    bu = read_ref("dambreak_pressure_buchner2002_P1_pysph.csv")
+    bt, bp = bu["t_sqrt_g_over_H"], bu["p_over_rho_g_H"]
+    sm = running_mean(ts, p, 0.1)
+    iw, bw = (ts >= 2) & (ts <= 3.5), (bt >= 2) & (bt <= 3.5)
+    if iw.any() and np.any(sm[iw] > 0.3):
+        out["impact_time"] = float(ts[np.argmax(iw & (sm > 0.3))])
+        out["impact_time_err"] = out["impact_time"] - float(bt[np.argmax(bw & (bp > 0.3))])
+        out["impact_peak"] = float(np.max(sm[iw]))
+        out["impact_peak_err"] = out["impact_peak"] - float(np.max(bp[bw]))
     extremes = [p]
+    ma = read_ref("dambreak_pressure_marrone2011_deltaSPH_P1.csv")
+    mt, mp = ma["t_sqrt_g_over_H"], ma["p_H320"]
+    cw = (mt >= 2) & (mt <= min(6.0, ts[-1]))
+    if cw.any():
+        out["p_rms_marrone_low"] = float(np.sqrt(np.mean((np.interp(mt[cw], ts, sm) - mp[cw]) ** 2)))
     if high is not None:
         ph = gauges[high] / (rho * g * H)
         extremes.append(ph)
-        ma = read_ref("dambreak_pressure_marrone2011_deltaSPH_P1.csv")
-        mt, mp = ma["t_sqrt_g_over_H"], ma["p_H320"]
-        sm = running_mean(ts, ph, 0.1)
-        iw, mw = (ts >= 2) & (ts <= 3.5), (mt >= 2) & (mt <= 3.5)
-        if iw.any() and np.any(sm[iw] > 0.3):
-            k, mk = np.argmax(np.where(iw, sm, -np.inf)), np.argmax(np.where(mw, mp, -np.inf))
-            out["impact_peak"] = float(sm[k])
-            out["impact_peak_err"] = float(sm[k] - mp[mk])
-            out["impact_time"] = float(ts[np.argmax(iw & (sm > 0.3))])
-            out["impact_time_err"] = out["impact_time"] - float(mt[np.argmax(mw & (mp > 0.3))])
-        cw = (mt >= 2) & (mt <= min(6.0, ts[-1]))
         if cw.any():
-            out["p_rms_marrone"] = float(np.sqrt(np.mean((np.interp(mt[cw], ts, sm) - mp[cw]) ** 2)))
+            smh = running_mean(ts, ph, 0.1)
+            out["p_rms_marrone"] = float(np.sqrt(np.mean((np.interp(mt[cw], ts, smh) - mp[cw]) ** 2)))
     allp = np.concatenate(extremes)
     out["p_min"] = float(np.nanmin(allp))
     out["p_max"] = float(np.nanmax(allp))

@@ -107,12 +107,11 @@ def dt_edge(engine, work):
 
 def still_water_long(engine, work):
     import numpy as np
-    rc, err = run(engine, STILL, f"{work}/still", ["particle_spacing=0.04", "time.end=20", "output.gauge_interval=0.05",
+    rc, err = run(engine, STILL, f"{work}/still", ["particle_spacing=0.05", "time.end=20", "output.gauge_interval=0.05",
                                                   "output.snapshot_interval=5"])
     s, g = metrics.read_run(f"{work}/still")
-    dx, h, rho_g_h = 0.04, 0.5, 1000 * 9.81 * 0.5
+    dx, h, rho_g_h = 0.05, 0.5, 1000 * 9.81 * 0.5
     early, late = (g["t"] >= 2) & (g["t"] <= 4), g["t"] >= 18
-    # the surface gauge reads the top particle centres, dx/2 below the water line at rest
     surf0, surf = float(np.mean(g["surface"][early])), float(np.mean(g["surface"][late]))
     pb = float(np.mean(g["p_bottom"][late])) / rho_g_h
     ke = float(np.max(g["kinetic_energy"][late]))
@@ -120,8 +119,9 @@ def still_water_long(engine, work):
           f"kinetic energy at most {ke:.3g} J/m over [18, 20]; wall reflections {s['wall_reflections']}, lost {s['lost_particles']}")
     ok = check(rc == 0, "20 s of still water complete")
     ok &= check(abs(surf - surf0) < 0.1 * dx, "no drift: the surface moves less than 0.1 dx between [2, 4] and [18, 20]")
-    ok &= check(abs(surf + dx / 2 - h) < 0.05 * dx, "the water line stays at 0.5 m")
-    ok &= check(abs(pb - 1) < 0.05, "the bottom pressure stays within 5 % of rho g h at this coarse H/dx = 12.5")
+    ok &= check(abs(surf - h) < 0.05 * dx, "the water line stays within 0.05 dx of 0.5 m")
+    # measured 0.7 % (H/dx = 10, the case's default; the study's 5 s runs: 0.86 %)
+    ok &= check(abs(pb - 1) < 0.02, "the bottom pressure stays within 2 % of rho g h")
     ok &= check(ke < 1e-4 * rho_g_h * h * 1.0, "the kinetic energy stays below 1e-4 of the potential-energy scale")
     ok &= check(s["wall_reflections"] == 0 and s["lost_particles"] == 0, "no particle entered a wall")
     return ok

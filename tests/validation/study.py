@@ -1,8 +1,8 @@
 #!/usr/bin/python3
 """Accuracy against cost: the resolution study, the model ablation and the stability table.
 
-One command reruns everything (runs already done with the same arguments are reused from the
-work folder):
+One command reruns everything (runs already done with the same command line are reused from the
+work folder; after editing a case file, delete the work folder):
     /usr/bin/python3 tests/validation/study.py [--build build] [--work /tmp/sph-study]
 Writes, in tests/validation/results/:
     accuracy_vs_cost.json   one record per run: case, spacing, H/dx, model switches,
@@ -31,16 +31,17 @@ RESULTS = os.path.join(HERE, "results")
 CASES = os.path.join(ROOT, "engine", "cases")
 
 # Per case: its column height H, the run length, the gauge interval, the resolutions (H/dx) of
-# the resolution study, and the resolution of the ablation.
+# the resolution study, and the resolution of the ablation. Every level fills the fluid blocks
+# with a whole number of particles (M&M's column is H/2 wide: H/dx even).
 STUDY = {
     "martin_moyce_2d": {"H": 0.1143, "sets": ["time.end=0.2", "output.gauge_interval=0.001"],
-                        "levels": [25, 50, 100, 200], "ablation_level": 50},
+                        "levels": [24, 50, 100, 200], "ablation_level": 50},
     # t sqrt(g/H) = 6: past the first impact and the plateau window [3, 5]
     "dam_break_2d": {"H": 1.0, "sets": ["time.end=1.92", "output.gauge_interval=0.001"],
                      "levels": [25, 50, 71, 100], "ablation_level": 50},
     # 5 s: settling and the first seconds of rest (the 20 s run is in the stability table)
     "still_water_2d": {"H": 0.5, "sets": ["time.end=5", "output.gauge_interval=0.01"],
-                       "levels": [12.5, 25, 50], "ablation_level": None},
+                       "levels": [10, 25, 50], "ablation_level": None},
 }
 
 # Model ablation: each term switched off or varied, one at a time, against the shipped model.
@@ -124,7 +125,7 @@ CHART = [("martin_moyce_2d", "front_rms_H", "front RMS / H"),
          ("dam_break_2d", "front_rms_H", "front RMS / H"),
          ("dam_break_2d", "plateau_err", "|plateau - Buchner| / (rho g H)"),
          ("dam_break_2d", "noise", "noise / (rho g H)"),
-         ("dam_break_2d", "impact_time_err", "|impact time - Marrone| (t sqrt(g/H))"),
+         ("dam_break_2d", "impact_time_err", "|impact time - Buchner| (t sqrt(g/H))"),
          ("dam_break_2d", "p_rms_marrone", "RMS vs Marrone / (rho g H)"),
          ("still_water_2d", "hydrostatic_err", "|p_bottom / (rho g h) - 1|")]
 
@@ -153,14 +154,18 @@ def chart(records, path):
                 continue
             pts.append((r["core_seconds"], max(abs(r["metrics"][key]), 1e-4)))
             labels.append(f"H/dx {r['H_over_dx']}" if r["study"] == "resolution" else r["label"].replace("ablation_", ""))
-            kinds.append(r["study"])
+            kinds.append("unstable" if r["status"] != "completed" else r["study"])
         if not pts:
             continue
-        for kind, marker, colour in (("resolution", "o", "tab:blue"), ("ablation", "s", "tab:orange")):
+        for kind, marker, colour in (("resolution", "o", "tab:blue"), ("ablation", "s", "tab:orange"),
+                                     ("unstable", "x", "tab:red")):
             xs = [p[0] for p, k in zip(pts, kinds) if k == kind]
             ys = [p[1] for p, k in zip(pts, kinds) if k == kind]
-            ax.scatter(xs, ys, marker=marker, color=colour, label=kind, zorder=3)
-        front = pareto(pts)
+            if xs:
+                ax.scatter(xs, ys, marker=marker, color=colour, zorder=3,
+                           label="unstable (up to where it stopped)" if kind == "unstable" else kind)
+        front = [i for i in pareto([p if k != "unstable" else (math.inf, math.inf) for p, k in zip(pts, kinds)])
+                 if kinds[i] != "unstable"]
         ax.plot([pts[i][0] for i in front], [pts[i][1] for i in front], "k--", lw=1, label="Pareto front", zorder=2)
         for (x, y), lab in zip(pts, labels):
             ax.annotate(lab, (x, y), fontsize=6, xytext=(3, 3), textcoords="offset points")
@@ -199,7 +204,8 @@ def ablation_table(records):
             continue
         full = next((r for r in rows if r["label"] == "ablation_full model"), None)
         keys = ["front_rms_H", "front_lead_H"] + (["plateau_err", "noise", "hf_energy", "impact_peak_err",
-                                                   "impact_time_err", "p_rms_marrone", "p_min", "p_max"]
+                                                   "impact_time_err", "p_rms_marrone", "p_rms_marrone_low",
+                                                   "p_min", "p_max"]
                                                   if case == "dam_break_2d" else []) + ["min_pair_dx", "fragments", "stray_particles"]
         lines += [f"## {case}", "", "| variant | status | core-µs/p-step | cost vs full | " + " | ".join(keys) + " |",
                   "|---" * (4 + len(keys)) + "|"]
