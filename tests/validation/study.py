@@ -39,6 +39,9 @@ STUDY = {
     # t sqrt(g/H) = 6: past the first impact and the plateau window [3, 5]
     "dam_break_2d": {"H": 1.0, "sets": ["time.end=1.92", "output.gauge_interval=0.001"],
                      "levels": [25, 50, 71, 100], "ablation_level": 50},
+    # the 3D dam break (1 m wide): coarse resolutions only, to check its own target
+    "dam_break_3d": {"H": 1.0, "sets": ["time.end=1.92", "output.gauge_interval=0.002"],
+                     "levels": [10, 20, 25], "ablation_level": None},
     # 5 s: settling and the first seconds of rest (the 20 s run is in the stability table)
     "still_water_2d": {"H": 0.5, "sets": ["time.end=5", "output.gauge_interval=0.01"],
                        "levels": [10, 25, 50], "ablation_level": None},
@@ -279,7 +282,7 @@ def stability(args, records):
     h0 = 0.5
     late = g["t"] >= 18
     p_ref = 1000 * 9.81 * h0
-    rows.append(("still water, 20 s (H/dx = 25)",
+    rows.append((f"still water, 20 s (H/dx = {h0 / summary['resolved_case']['particle_spacing']:g}, the case's default)",
                  f"{summary['status']}; surface {float(np.mean(g['surface'][late])):.4f} m (initial {h0}); "
                  f"bottom pressure {float(np.mean(g['p_bottom'][late])) / p_ref:.4f} rho g h; "
                  f"kinetic energy at the end {float(g['kinetic_energy'][-1]):.3g} J/m; "
