@@ -111,8 +111,11 @@ class Decomposition {
     for (int r = 0; r < size(); ++r) {
       if (r == rank) continue;
       const SubdomainBox<D> o = box(r);
+      // The gap between the boxes, written so that (rank, r) and (r, rank) compute the same
+      // floating-point numbers: both sides must agree on who exchanges with whom, also when the
+      // balancer has left a subdomain exactly one halo width wide.
       bool near = true;
-      for (int a = 0; a < D; ++a) near = near && o.lo[a] < me.hi[a] + reach && o.hi[a] > me.lo[a] - reach;
+      for (int a = 0; a < D; ++a) near = near && std::max(o.lo[a] - me.hi[a], me.lo[a] - o.hi[a]) < reach;
       if (near) out.push_back(r);
     }
     return out;

@@ -1,4 +1,6 @@
 // The boundary update of the load balancer (seed §4.2) against its invariants.
+#include <algorithm>
+
 #include <gtest/gtest.h>
 
 #include "balance/balancer.hpp"
@@ -97,6 +99,25 @@ TEST(Balance, ColumnWithNoLoadAtAll) {
   EXPECT_NEAR(dec.x_bounds()[1], 2.0 - 0.25, 1e-12);
   EXPECT_DOUBLE_EQ(dec.y_bounds(0)[1], 1.0);
   EXPECT_DOUBLE_EQ(dec.y_bounds(1)[1], 1.0);
+}
+
+TEST(Balance, NeighbourSetsStaySymmetricWhenASubdomainIsExactlyOneHaloWide) {
+  // The balancer clamps a subdomain to exactly the halo width (hi = lo + halo, rounded); the
+  // boxes on either side of it are then one halo width apart, and both must agree on whether
+  // they exchange: a disagreement deadlocks the halo exchange (seen on 12 ranks). With these
+  // numbers (0.04 + 0.3829) - 0.3829 < 0.04 in double precision.
+  const double halo = 0.3829, x1 = 0.04;
+  Decomposition<2> dec({3, 1}, {0, 0}, {2, 1}, {std::vector<double>{x1, x1 + halo}, {}, {}});
+  for (int r = 0; r < dec.size(); ++r)
+    for (const int o : dec.neighbours(r, halo)) {
+      const auto back = dec.neighbours(o, halo);
+      EXPECT_NE(std::find(back.begin(), back.end(), r), back.end()) << r << " lists " << o << " but not back";
+    }
+  // and the balancer does produce such a subdomain
+  Decomposition<2> moved({3, 1}, {0, 0}, {2, 1});
+  const MoveRules rules{0.05, halo, 0.0, true};
+  for (int it = 0; it < 100; ++it) rebalance(moved, {1, 50, 1}, rules);
+  EXPECT_DOUBLE_EQ(moved.x_bounds()[2] - moved.x_bounds()[1], halo);
 }
 
 }  // namespace
