@@ -451,9 +451,15 @@ class Runner {
       rec[5] = static_cast<double>(solver_.ghost_index().size());
       rec[6] = rec[5];
       rec[7] = exchange_ ? static_cast<double>(exchange_->halo_count()) : 0.0;
-      for (int a = 0; a < D; ++a) {
-        rec[8 + a] = exchange_ ? exchange_->decomposition().box(rank_).lo[a] : solver_.lattice_lo(a);
-        rec[8 + D + a] = exchange_ ? exchange_->decomposition().box(rank_).hi[a] : solver_.lattice_hi(a);
+      if (exchange_) {
+        const auto box = exchange_->decomposition().box(rank_);
+        std::copy(box.lo.begin(), box.lo.end(), rec + 8);
+        std::copy(box.hi.begin(), box.hi.end(), rec + 8 + D);
+      } else {
+        for (int a = 0; a < D; ++a) {
+          rec[8 + a] = solver_.lattice_lo(a);
+          rec[8 + D + a] = solver_.lattice_hi(a);
+        }
       }
       if (rank_ == 0) b.meta.insert(b.meta.end(), {static_cast<double>(solver_.steps()), solver_.time(), dt, wall_s});
       if (b.send.size() == static_cast<std::size_t>(kTelemetryBatch * kRecord)) telemetry_flush(false);

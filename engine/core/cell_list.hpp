@@ -38,18 +38,22 @@ struct Lattice {
     }
     return static_cast<std::uint32_t>(idx);
   }
-  // The window of this (global) lattice that holds the given points, with one padding layer on
-  // every side; never larger than the lattice. Points outside the lattice's interior stay outside.
-  Lattice window(std::size_t n, const std::array<const double*, D>& pos) const {
+  // The window of this (global) lattice that holds the given points (n in struct-of-arrays form,
+  // plus `extra` ones), with one padding layer on every side; never larger than the lattice.
+  // Points outside the lattice's interior stay outside.
+  Lattice window(std::size_t n, const std::array<const double*, D>& pos,
+                 const std::vector<std::array<double, D>>& extra = {}) const {
     Lattice w = *this;
     for (int a = 0; a < D; ++a) {
       int lo = dims[a] - 2, hi = 1;
-      for (std::size_t i = 0; i < n; ++i) {
-        const double f = std::floor((pos[a][i] - origin[a]) / cell) - offset[a];
-        if (!(f >= 1 && f <= dims[a] - 2)) continue;
+      auto include = [&](double x) {
+        const double f = std::floor((x - origin[a]) / cell) - offset[a];
+        if (!(f >= 1 && f <= dims[a] - 2)) return;
         lo = std::min(lo, static_cast<int>(f));
         hi = std::max(hi, static_cast<int>(f));
-      }
+      };
+      for (std::size_t i = 0; i < n; ++i) include(pos[a][i]);
+      for (const auto& p : extra) include(p[static_cast<std::size_t>(a)]);
       if (lo > hi) lo = hi = 1;
       w.offset[a] = offset[a] + lo - 1;
       w.dims[a] = hi - lo + 3;

@@ -202,15 +202,10 @@ void Solver<D>::sort_particles() {
   // Cells only where the particles are: the window of the global lattice that holds every local
   // particle and the interpolation node of every local ghost.
   {
-    std::array<std::vector<double>, D> pts;
-    for (int a = 0; a < D; ++a) {
-      pts[a].assign(x_[a].begin(), x_[a].end());
-      for (std::size_t i = 0; i < n; ++i)
-        if (ghost_ref_[i] >= 0) pts[a].push_back(ghosts_[static_cast<std::size_t>(ghost_ref_[i])].node[a]);
-    }
-    std::array<const double*, D> pp;
-    for (int a = 0; a < D; ++a) pp[a] = pts[a].data();
-    cells_.lattice = global_.window(pts[0].size(), pp);
+    std::vector<std::array<double, D>> nodes;
+    for (std::size_t i = 0; i < n; ++i)
+      if (ghost_ref_[i] >= 0) nodes.push_back(ghosts_[static_cast<std::size_t>(ghost_ref_[i])].node);
+    cells_.lattice = global_.window(n, pos, nodes);
   }
   cells_.build(n, pos, key_.data());
   const auto& ord = cells_.order;
@@ -679,8 +674,7 @@ double Solver<D>::step() {
   }
   // Checked on each rank's own particles, with no reduction: a particle that outran the
   // neighbour-list skin makes the step invalid, and check_stability reports it (exit 3).
-  skin_violation_ = std::sqrt(disp2) > 0.5 * skin_ ? std::optional<std::uint32_t>(fastest) : std::nullopt;
-  if (skin_violation_) skin_violation_gid_ = gid(fastest);
+  skin_violation_ = std::sqrt(disp2) > 0.5 * skin_ ? std::optional<std::uint64_t>(gid(fastest)) : std::nullopt;
   refresh(group_state);
 
   // Corrector: rates at t^{n+1/2}; φ^{n+1} = φ^n + dt F^{n+1/2}, r^{n+1} = r^n + dt u^{n+1/2}.
@@ -726,7 +720,7 @@ double Solver<D>::step() {
 }
 
 template <int D>
-std::optional<Instability> Solver<D>::check_stability() const {
+std::optional<Instability> Solver<D>::check_stability() {
   std::optional<Instability> worst;
   auto consider = [&](std::uint32_t i, const char* why) {
     if (!worst || gid(i) < worst->particle) {
@@ -738,7 +732,7 @@ std::optional<Instability> Solver<D>::check_stability() const {
   if (skin_violation_) {
     // the storage may have been re-sorted since: find the particle by its id
     for (const std::uint32_t i : fluid_idx_)
-      if (gid(i) == skin_violation_gid_) consider(i, "a particle outran the neighbour-list skin in half a step");
+      if (gid(i) == *skin_violation_) consider(i, "a particle outran the neighbour-list skin in half a step");
   }
   std::size_t excursions = 0;
   const double c0_2 = p_.c0 * p_.c0;

@@ -114,7 +114,8 @@ class Solver {
   double fixed_dt_bound(std::string* which) const;
 
   // First unstable particle (NaN/Inf, density outside the band, too many lost), if any.
-  std::optional<Instability> check_stability() const;
+  // Also counts the free-surface density excursions (density_excursions()).
+  std::optional<Instability> check_stability();
   // Particle-checks of free-surface particles found outside the density band [0.7, 1.3] rho0
   // (see check_stability), summed over the run.
   std::uint64_t density_excursions() const { return excursions_; }
@@ -176,9 +177,8 @@ class Solver {
 
   SolverParams p_;
   Kernel<D> kernel_;
-  mutable std::uint64_t excursions_ = 0;
-  std::optional<std::uint32_t> skin_violation_;  // set by step(), reported by check_stability()
-  std::uint64_t skin_violation_gid_ = 0;
+  std::uint64_t excursions_ = 0;
+  std::optional<std::uint64_t> skin_violation_;  // gid of the particle; set by step(), reported by check_stability()
   Lattice<D> global_;  // the case's lattice; cells_ holds the window of it the particles occupy
   CellList<D> cells_;
   io::Box tank_;
