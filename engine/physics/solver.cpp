@@ -92,6 +92,12 @@ Solver<D>::Solver(const io::CaseConfig& cfg) {
   kernel_ = Kernel<D>(p_.kernel, p_.h);
   tank_ = cfg.tank;
   open_top_ = cfg.open_top;
+  for (const auto& g : cfg.gauges)
+    if (g.kind == "pressure") {
+      std::array<double, D> pos{};
+      for (int a = 0; a < D; ++a) pos[a] = g.position[static_cast<std::size_t>(a)];
+      probes_.push_back(pos);
+    }
 
   const double dx = p_.dx;
   const int layers = static_cast<int>(std::ceil(kernel_.support / dx - 1e-9));
@@ -195,6 +201,16 @@ void Solver<D>::for_each_neighbour_range(std::uint32_t cell, Fn&& fn) const {
 }
 
 template <int D>
+template <class Fn>
+void Solver<D>::for_each_fluid_near(std::uint32_t cell, Fn&& fn) const {
+  const std::uint32_t* start = cells_.start.data();
+  const std::uint32_t* fend = fluid_end_.data();
+  for (const std::int64_t off : rows_)
+    for (std::int64_t c = static_cast<std::int64_t>(cell) + off, e = c + 3; c < e; ++c)
+      for (std::uint32_t j = start[c]; j < fend[c]; ++j) fn(j);
+}
+
+template <int D>
 void Solver<D>::sort_particles() {
   const std::size_t n = key_.size();
   std::array<const double*, D> pos;
@@ -266,26 +282,88 @@ void Solver<D>::sort_particles() {
   const double rv2 = rv * rv;
   need_.assign(n, 0);
   for (const std::uint32_t i : fluid_idx_) need_[i] = 1;
+  // Within a cell the fluid comes first (keys order it, and ghost keys carry the high bit):
+  // fluid_end_[c] ends cell c's fluid, so a search that wants only fluid skips the wall cells.
+  fluid_end_.assign(cells_.start.begin(), cells_.start.end());
+  for (std::size_t i = 0; i < n; ++i)
+    if (ghost_ref_[i] < 0 && cells_.cell[i] != outside) fluid_end_[cells_.cell[i]] = static_cast<std::uint32_t>(i + 1);
   verlet_off_.assign(n + 1, 0);
   verlet_j_.clear();
   for (std::size_t k = 0; k < n; ++k) {
     if (cells_.cell[k] != outside) {
       double xk[D];
       for (int a = 0; a < D; ++a) xk[a] = x_[a][k];
-      const bool need_k = need_[k];
+      auto consider = [&](std::uint32_t j) {
+        double r2 = 0;
+        for (int a = 0; a < D; ++a) {
+          const double d = xk[a] - x_[a][j];
+          r2 += d * d;
+        }
+        if (r2 < rv2) verlet_j_.push_back(j);
+      };
+      const auto first = static_cast<std::uint32_t>(k + 1);
+      if (!need_[k]) {  // a ghost or a halo copy: only its pairs with owned fluid
+        for_each_fluid_near(cells_.cell[k], [&](std::uint32_t j) {
+          if (j >= first && need_[j]) consider(j);
+        });
+        verlet_off_[k + 1] = static_cast<std::uint32_t>(verlet_j_.size());
+        continue;
+      }
       for_each_neighbour_range(cells_.cell[k], [&](std::uint32_t b, std::uint32_t e) {
-        for (std::uint32_t j = std::max<std::uint32_t>(b, static_cast<std::uint32_t>(k + 1)); j < e; ++j) {
-          if (!need_k && !need_[j]) continue;
-          double r2 = 0;
-          for (int a = 0; a < D; ++a) {
-            const double d = xk[a] - x_[a][j];
-            r2 += d * d;
-          }
-          if (r2 < rv2) verlet_j_.push_back(j);
+        for (std::uint32_t j = std::max(b, first); j < e; ++j) {
+          consider(j);
         }
       });
     }
     verlet_off_[k + 1] = static_cast<std::uint32_t>(verlet_j_.size());
+  }
+  select_active_ghosts();
+}
+
+template <int D>
+void Solver<D>::select_active_ghosts() {
+  // A ghost's values matter in this step only if a fluid particle (owned or a halo copy) can come
+  // within the kernel support of it, or it lies in a pressure probe's support. Those ghosts are
+  // active: each keeps the fluid particles within support + skin of its node, in the canonical
+  // order, for ghost_pass. The halo (halo_width) holds every fluid particle within that radius of
+  // an owned ghost, so the selection is the same on every decomposition. Inactive ghosts hold
+  // the dry-wall state (p = 0, ρ = ρ0, u = 0) that ghost_pass gives a node with no fluid.
+  const double rv = kernel_.support + skin_;
+  const double rv2 = rv * rv;
+  const double s2 = kernel_.support * kernel_.support;
+  const auto outside = static_cast<std::uint32_t>(cells_.lattice.cell_count());
+  ghost_active_.clear();
+  gnode_off_.assign(1, 0);
+  gnode_j_.clear();
+  auto fluid_within = [&](std::uint32_t cell, const double* c, double r2max, auto&& fn) {
+    if (cell >= outside) return;
+    for_each_fluid_near(cell, [&](std::uint32_t j) {
+      double r2 = 0;
+      for (int a = 0; a < D; ++a) r2 += (x_[a][j] - c[a]) * (x_[a][j] - c[a]);
+      if (r2 < r2max) fn(j);
+    });
+  };
+  for (const std::uint32_t g : ghost_idx_) {
+    double xg[D];
+    for (int a = 0; a < D; ++a) xg[a] = x_[a][g];
+    bool active = false;
+    for (const auto& pr : probes_) {
+      double r2 = 0;
+      for (int a = 0; a < D; ++a) r2 += (xg[a] - pr[a]) * (xg[a] - pr[a]);
+      active = active || r2 < s2;
+    }
+    if (!active) fluid_within(cells_.cell[g], xg, rv2, [&](std::uint32_t) { active = true; });
+    if (!active) {
+      pres_[g] = 0.0;
+      rho_[g] = p_.rho0;
+      mass_[g] = p_.rho0 * p_.volume;
+      for (int a = 0; a < D; ++a) u_[a][g] = 0.0;  // grad_ is zero after the sort
+      continue;
+    }
+    const GhostNode<D>& gn = ghosts_[static_cast<std::size_t>(ghost_ref_[g])];
+    ghost_active_.push_back(g);
+    fluid_within(gn.node_cell, gn.node.data(), rv2, [&](std::uint32_t j) { gnode_j_.push_back(j); });
+    gnode_off_.push_back(static_cast<std::uint32_t>(gnode_j_.size()));
   }
 }
 
@@ -298,50 +376,60 @@ void Solver<D>::ghost_pass() {
   const double inv_h = 1.0 / p_.h;
   const double c2 = p_.c0 * p_.c0;
   const double* M = mass_.data();
-  for (const std::uint32_t g : ghost_idx_) {
+  for (std::size_t q = 0; q < ghost_active_.size(); ++q) {
+    const std::uint32_t g = ghost_active_[q];
     const GhostNode<D>& gn = ghosts_[static_cast<std::size_t>(ghost_ref_[g])];
+    // A = Σ w d dᵀ, F = Σ w d [ρ, u]ᵀ (one column per field), d = (1, (x_j - node)/h).
     Mat A = Mat::Zero();
-    Vec b_rho = Vec::Zero();
-    std::array<Vec, D> b_u;
-    for (auto& v : b_u) v = Vec::Zero();
-    double wsum = 0;
+    Mat F = Mat::Zero();
+    double lo[D + 1], hi[D + 1];  // range of each field over the node's neighbours
+    for (int c = 0; c <= D; ++c) {
+      lo[c] = std::numeric_limits<double>::infinity();
+      hi[c] = -std::numeric_limits<double>::infinity();
+    }
     int count = 0;
-    if (gn.node_cell < cells_.lattice.cell_count()) {
-      for_each_neighbour_range(gn.node_cell, [&](std::uint32_t b, std::uint32_t e) {
-        for (std::uint32_t j = b; j < e; ++j) {
-          if (ghost_ref_[j] >= 0) continue;
-          Vec d;
-          d(0) = 1;
-          double r2 = 0;
-          for (int a = 0; a < D; ++a) {
-            const double da = x_[a][j] - gn.node[a];
-            r2 += da * da;
-            d(a + 1) = da * inv_h;
-          }
-          if (r2 >= s2) continue;
-          const double w = K.value(std::sqrt(r2)) * M[j] / rho_[j];
-          A.noalias() += w * d * d.transpose();
-          b_rho += (w * rho_[j]) * d;
-          for (int a = 0; a < D; ++a) b_u[a] += (w * u_[a][j]) * d;
-          wsum += w;
-          ++count;
-        }
-      });
+    for (std::uint32_t m = gnode_off_[q]; m < gnode_off_[q + 1]; ++m) {
+      const std::uint32_t j = gnode_j_[m];
+      Vec d;
+      d(0) = 1;
+      double r2 = 0;
+      for (int a = 0; a < D; ++a) {
+        const double da = x_[a][j] - gn.node[a];
+        r2 += da * da;
+        d(a + 1) = da * inv_h;
+      }
+      if (r2 >= s2) continue;
+      const double w = K.value(std::sqrt(r2)) * M[j] / rho_[j];
+      Vec f;
+      f(0) = rho_[j];
+      for (int a = 0; a < D; ++a) f(a + 1) = u_[a][j];
+      for (int c = 0; c <= D; ++c) {
+        lo[c] = std::min(lo[c], f(c));
+        hi[c] = std::max(hi[c], f(c));
+      }
+      A.noalias() += w * d * d.transpose();
+      F.noalias() += (w * d) * f.transpose();
+      ++count;
     }
     double rho_n = p_.rho0;
     std::array<double, D> u_n{}, grad_n{};
     if (count > 0) {
-      // Linear MLS (exact for linear fields) when the node is well surrounded; Shepard otherwise.
+      // Shepard values: the first row of F over Σw.
+      rho_n = F(0, 0) / A(0, 0);
+      for (int a = 0; a < D; ++a) u_n[a] = F(0, a + 1) / A(0, 0);
+      // Linear MLS (exact for linear fields) when the node is well surrounded and the fit
+      // interpolates: a density outside the range of the data it came from is an extrapolation
+      // (a thin film on the wall, a splash) and keeps the Shepard value, with no gradient.
+      // Velocities are clamped to their data range for the same reason.
       Eigen::LDLT<Mat> ldlt(A);
-      const bool mls = count > D + 2 && ldlt.info() == Eigen::Success && ldlt.rcond() > 1e-4;
-      if (mls) {
-        const Vec a_rho = ldlt.solve(b_rho);
-        rho_n = a_rho(0);
-        for (int a = 0; a < D; ++a) grad_n[a] = a_rho(a + 1) * inv_h;
-        for (int a = 0; a < D; ++a) u_n[a] = ldlt.solve(b_u[a])(0);
-      } else {
-        rho_n = b_rho(0) / wsum;
-        for (int a = 0; a < D; ++a) u_n[a] = b_u[a](0) / wsum;
+      if (count > D + 2 && ldlt.info() == Eigen::Success && ldlt.rcond() > 1e-4) {
+        const Mat C = ldlt.solve(F);  // column c: value and scaled gradient of field c
+        const double tol = 1e-9 * p_.rho0;
+        if (C(0, 0) >= lo[0] - tol && C(0, 0) <= hi[0] + tol) {
+          rho_n = C(0, 0);
+          for (int a = 0; a < D; ++a) grad_n[a] = C(a + 1, 0) * inv_h;
+        }
+        for (int a = 0; a < D; ++a) u_n[a] = std::clamp(C(0, a + 1), lo[a + 1], hi[a + 1]);
       }
     }
     // Pressure: the node's value plus the hydrostatic increment to the ghost (Marrone 2011),

@@ -173,7 +173,11 @@ class Solver {
   void force_pass();
   template <class Fn>
   void for_each_neighbour_range(std::uint32_t cell, Fn&& fn) const;
+  // Every fluid particle (owned or halo) in the stencil of `cell`, in canonical order.
+  template <class Fn>
+  void for_each_fluid_near(std::uint32_t cell, Fn&& fn) const;
   void keep_inside_walls();
+  void select_active_ghosts();
 
   SolverParams p_;
   Kernel<D> kernel_;
@@ -205,6 +209,10 @@ class Solver {
   std::vector<std::uint32_t> nbr_off_, nbr_j_;
   std::vector<std::uint32_t> verlet_off_, verlet_j_;  // half list per step, radius support + skin
   std::vector<std::uint8_t> need_;                   // owned fluid: its sums are wanted
+  std::vector<std::uint32_t> fluid_end_;             // per cell: end of its fluid (fluid first)
+  // active ghosts (sorted index) and the fluid near each one's node: gnode_j_[gnode_off_[q] ..)
+  std::vector<std::uint32_t> ghost_active_, gnode_off_, gnode_j_;
+  std::vector<std::array<double, D>> probes_;  // pressure gauge positions
   std::vector<double> acc_a_, acc_f_;                // pair-pass accumulators, particle-major
   std::vector<double> nbr_r_;  // a neighbour is a free-surface particle
 

@@ -206,7 +206,8 @@ TEST(RenormalisedGradient, ExactForLinearField2D) { check_linear_gradient<2>(); 
 TEST(RenormalisedGradient, ExactForLinearField3D) { check_linear_gradient<3>(); }
 
 // Ghost particles take the fluid's values at their interpolation nodes: a linear pressure field
-// is reproduced exactly at every node that is surrounded by fluid (linear MLS).
+// is reproduced exactly at every node that is surrounded by fluid (linear MLS), for every ghost
+// that a fluid particle can see.
 template <int D>
 void check_ghost_interpolation() {
   sph::Solver<D> s(tank_case(D, 0.0));
@@ -224,6 +225,15 @@ void check_ghost_interpolation() {
     const auto& gn = s.ghost_node(g);
     // Nodes whose kernel support lies inside the fluid block (not cut by the free surface).
     if (gn.node[1] > 0.3 - 2 * s.kernel().support) continue;
+    // Only ghosts within a fluid particle's support act on the fluid; the rest are not computed
+    // (those beyond the support and its skin hold the dry-wall state).
+    bool reaches_fluid = false;
+    for (const std::uint32_t i : s.fluid_index()) {
+      double d2 = 0;
+      for (int a = 0; a < D; ++a) d2 += (s.x()[a][i] - s.x()[a][g]) * (s.x()[a][i] - s.x()[a][g]);
+      reaches_fluid = reaches_fluid || d2 < s.kernel().support * s.kernel().support;
+    }
+    if (!reaches_fluid) continue;
     double r[3] = {0, 0, 0};
     for (int a = 0; a < D; ++a) r[a] = gn.node[a];
     EXPECT_NEAR(s.pressure()[g], p_exact(r), 1e-7 * std::abs(p_exact(r)) + 1e-7);
