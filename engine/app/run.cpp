@@ -247,12 +247,12 @@ class Runner {
       const double c0 = exchange_ ? exchange_->comm_seconds() : 0.0;
       const double w0 = MPI_Wtime(), cpu0 = thread_cpu_seconds();
       const double dt = solver_.step();
+      bad = global_instability();  // part of the step: its reduction also carries the next dt
       const double comm_s = (exchange_ ? exchange_->comm_seconds() : 0.0) - c0;
       const double wall_s = MPI_Wtime() - w0;
       const double cpu_s = thread_cpu_seconds() - cpu0;
-      const double lb_s = balance_check(wall_s - comm_s, cpu_s);
+      const double lb_s = bad ? 0.0 : balance_check(wall_s - comm_s, cpu_s);
       step_record(dt, wall_s - comm_s, cpu_s, comm_s, lb_s, wall_s + lb_s);
-      bad = global_instability();
       if (bad) {
         status = "unstable";
         break;
@@ -399,9 +399,16 @@ class Runner {
   }
 
   // The first unstable particle over all ranks (lowest global id), the same on every rank.
+  // The common case is one reduction per step: it carries the next step's dt inputs and whether
+  // any rank found an unstable particle; only then do more reductions name it.
   std::optional<Instability> global_instability() {
     auto ins = solver_.check_stability();
     if (ranks_ == 1) return ins;
+    const auto dtin = solver_.dt_inputs();
+    double v[3] = {dtin[0], dtin[1], ins ? 1.0 : 0.0};
+    exchange_->max(v, 3);
+    solver_.set_global_dt_inputs({v[0], v[1]});
+    if (v[2] == 0.0) return std::nullopt;
     unsigned long long mine = ins ? ins->particle : ~0ull, first = 0;
     MPI_Allreduce(&mine, &first, 1, MPI_UNSIGNED_LONG_LONG, MPI_MIN, MPI_COMM_WORLD);
     if (first == ~0ull) return std::nullopt;

@@ -29,33 +29,23 @@ Exchange<D>::Exchange(MPI_Comm comm, Decomposition<D> decomposition, double halo
 
 template <int D>
 std::vector<std::vector<double>> Exchange<D>::exchange(const std::vector<std::vector<double>>& buf, int tag) {
+  // One round of messages: every send is posted, then each neighbour's message is probed for
+  // its size and received (the sizes need no round of their own).
   const double t0 = MPI_Wtime();
   const std::size_t nn = nbrs_.size();
-  std::vector<long long> send_n(nn), recv_n(nn);
-  std::vector<MPI_Request> req;
-  req.reserve(2 * nn);
-  for (std::size_t k = 0; k < nn; ++k) {
-    send_n[k] = static_cast<long long>(buf[k].size());
-    req.emplace_back();
-    MPI_Irecv(&recv_n[k], 1, MPI_LONG_LONG, nbrs_[k], tag, comm_, &req.back());
-  }
-  for (std::size_t k = 0; k < nn; ++k) {
-    req.emplace_back();
-    MPI_Isend(&send_n[k], 1, MPI_LONG_LONG, nbrs_[k], tag, comm_, &req.back());
-  }
-  MPI_Waitall(static_cast<int>(req.size()), req.data(), MPI_STATUSES_IGNORE);
-  req.clear();
+  std::vector<MPI_Request> req(nn);
+  for (std::size_t k = 0; k < nn; ++k)
+    MPI_Isend(buf[k].data(), static_cast<int>(buf[k].size()), MPI_DOUBLE, nbrs_[k], tag, comm_, &req[k]);
   std::vector<std::vector<double>> in(nn);
   for (std::size_t k = 0; k < nn; ++k) {
-    in[k].resize(static_cast<std::size_t>(recv_n[k]));
-    req.emplace_back();
-    MPI_Irecv(in[k].data(), static_cast<int>(recv_n[k]), MPI_DOUBLE, nbrs_[k], tag + 1, comm_, &req.back());
+    MPI_Status st;
+    MPI_Probe(nbrs_[k], tag, comm_, &st);
+    int count = 0;
+    MPI_Get_count(&st, MPI_DOUBLE, &count);
+    in[k].resize(static_cast<std::size_t>(count));
+    MPI_Recv(in[k].data(), count, MPI_DOUBLE, nbrs_[k], tag, comm_, MPI_STATUS_IGNORE);
   }
-  for (std::size_t k = 0; k < nn; ++k) {
-    req.emplace_back();
-    MPI_Isend(buf[k].data(), static_cast<int>(send_n[k]), MPI_DOUBLE, nbrs_[k], tag + 1, comm_, &req.back());
-  }
-  MPI_Waitall(static_cast<int>(req.size()), req.data(), MPI_STATUSES_IGNORE);
+  MPI_Waitall(static_cast<int>(nn), req.data(), MPI_STATUSES_IGNORE);
   comm_seconds_ += MPI_Wtime() - t0;
   return in;
 }

@@ -661,18 +661,21 @@ void Solver<D>::compute_rates(bool with_shifting) {
 }
 
 template <int D>
-double Solver<D>::stable_dt() const {
+std::array<double, 2> Solver<D>::dt_inputs() const {
   double umax2 = 0;
   for (const std::uint32_t i : fluid_idx_) {
     double u2 = 0;
     for (int a = 0; a < D; ++a) u2 += u_[a][i] * u_[a][i];
     umax2 = std::max(umax2, u2);
   }
+  return {umax2, max_acc_};
+}
+
+template <int D>
+double Solver<D>::dt_from(const std::array<double, 2>& m) const {
   double gmag = 0;
   for (int a = 0; a < D; ++a) gmag += p_.gravity[a] * p_.gravity[a];
-  double m[2] = {umax2, max_acc_};
-  if (comm_) comm_->max(m, 2);  // one reduction for both
-  umax2 = m[0];
+  const double umax2 = m[0];
   const double amax = std::max(m[1], std::sqrt(gmag));
   const double h = p_.h;
   double dt = p_.cfl * h / (p_.c0 + std::sqrt(umax2));
@@ -682,6 +685,13 @@ double Solver<D>::stable_dt() const {
     dt = std::min(dt, 0.125 * h * h / nu);
   }
   return dt;
+}
+
+template <int D>
+double Solver<D>::stable_dt() const {
+  std::array<double, 2> m = dt_inputs();
+  if (comm_) comm_->max(m.data(), 2);  // one reduction for both
+  return dt_from(m);
 }
 
 template <int D>
@@ -738,7 +748,11 @@ double Solver<D>::step() {
     }
     rho0_[i] = rho_[i];
   }
-  const double dt = p_.dt_fixed ? *p_.dt_fixed : stable_dt();
+  double dt = 0;
+  if (p_.dt_fixed) dt = *p_.dt_fixed;
+  else if (global_dt_inputs_) dt = dt_from(*global_dt_inputs_);  // reduced by the caller
+  else dt = stable_dt();
+  global_dt_inputs_.reset();
   const double c2 = p_.c0 * p_.c0;
 
   // Predictor: half step with the rates at t^n.

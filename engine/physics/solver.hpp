@@ -110,6 +110,12 @@ class Solver {
 
   // Stable time step for the current state: acoustic CFL, body force and viscous limits.
   double stable_dt() const;
+  // The local inputs of that dt (the largest |u|² of this rank's fluid, and |a| of its last
+  // rates). A caller that reduces them over the ranks together with its own values hands the
+  // global maxima back with set_global_dt_inputs; the next step() then makes no reduction of its
+  // own. Valid until the state changes: only for the step that follows.
+  std::array<double, 2> dt_inputs() const;
+  void set_global_dt_inputs(const std::array<double, 2>& m) { global_dt_inputs_ = m; }
   // The bound a fixed dt is checked against (at rest, before the run); sets `which` to its name.
   double fixed_dt_bound(std::string* which) const;
 
@@ -178,6 +184,7 @@ class Solver {
   void for_each_fluid_near(std::uint32_t cell, Fn&& fn) const;
   void keep_inside_walls();
   void select_active_ghosts();
+  double dt_from(const std::array<double, 2>& maxima) const;
 
   SolverParams p_;
   Kernel<D> kernel_;
@@ -223,6 +230,7 @@ class Solver {
   double t_ = 0;
   std::int64_t steps_ = 0;
   double max_acc_ = 0;
+  std::optional<std::array<double, 2>> global_dt_inputs_;  // see set_global_dt_inputs
   std::uint64_t wall_reflections_ = 0;
 };
 

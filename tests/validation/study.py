@@ -11,10 +11,12 @@ Writes, in tests/validation/results/:
     ablation.md             what each model term buys and what it costs
     stability.md            where methods fail, measured
     cheapest.md             each shipped case's accuracy_target and the cheapest run meeting it
-Each run is one rank, one thread, one at a time: keep the machine otherwise quiet.
+Each run is one rank, one thread; --jobs N runs N of them side by side (default 1). Keep the
+machine otherwise quiet, and quote costs from runs made with the same --jobs.
 The metrics are defined in metrics.py (and in the README).
 """
 import argparse
+import concurrent.futures
 import json
 import math
 import os
@@ -100,12 +102,13 @@ def run_case(args, case, label, sets, study, switches=None, level=None, order=Fa
 
 
 def resolution_runs(args):
+    """Futures of the resolution runs' records (run on args.pool)."""
     recs = []
     for case, st in STUDY.items():
         for lv in st["levels"]:
             dx = st["H"] / lv
-            recs.append(run_case(args, case, f"H_dx_{lv:g}", st["sets"] + [f"particle_spacing={dx:.9g}"], "resolution",
-                                 level=lv))
+            recs.append(args.pool.submit(run_case, args, case, f"H_dx_{lv:g}",
+                                         st["sets"] + [f"particle_spacing={dx:.9g}"], "resolution", level=lv))
     return recs
 
 
@@ -118,7 +121,8 @@ def ablation_runs(args):
         dx = st["H"] / lv
         for label, sw in ABLATION:
             sets = st["sets"] + [f"particle_spacing={dx:.9g}"] + [f"{k}={json.dumps(v)}" for k, v in sw.items()]
-            recs.append(run_case(args, case, f"ablation_{label}", sets, "ablation", switches=sw, level=lv, order=True))
+            recs.append(args.pool.submit(run_case, args, case, f"ablation_{label}", sets, "ablation", switches=sw,
+                                         level=lv, order=True))
     return recs
 
 
@@ -326,10 +330,12 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--build", default=os.path.join(ROOT, "build"))
     ap.add_argument("--work", default="/tmp/sph-study")
+    ap.add_argument("--jobs", type=int, default=1, help="runs side by side (each one rank)")
     args = ap.parse_args()
+    args.pool = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, args.jobs))
     os.makedirs(args.work, exist_ok=True)
     os.makedirs(RESULTS, exist_ok=True)
-    records = resolution_runs(args) + ablation_runs(args)
+    records = [f.result() for f in resolution_runs(args) + ablation_runs(args)]
     out = [{k: v for k, v in r.items() if k != "dir"} for r in records]
     path = os.path.join(RESULTS, "accuracy_vs_cost.json")
     json.dump({"generated_by": "tests/validation/study.py", "runs": out}, open(path, "w"), indent=1)
