@@ -13,7 +13,8 @@ Exchange<D>::Exchange(MPI_Comm comm, Decomposition<D> decomposition, double halo
   MPI_Comm_rank(comm_, &rank_);
   // Fault injection for the tests that prove the invariant tests can fail (never set in runs).
   if (const char* f = std::getenv("SPH_TEST_FAULT")) fault_ = f;
-  if (fault_ == "thin_halo") halo_ -= cell;  // one lattice cell too thin
+  if (fault_ == "thin_halo") thin_ = cell;  // every halo one lattice cell too thin
+  if (fault_ == "narrow_wall_halo") narrow_ = cell;  // no wider halo near walls: the Verlet radius
   nbrs_ = dec_.neighbours(rank_, halo_);
   if (fault_ == "no_corner") {
     // drop neighbours that touch only at a corner (differ in more than one grid coordinate)
@@ -108,12 +109,19 @@ void Exchange<D>::redistribute(Solver<D>& s) {
   const std::size_t n_owned = owned_records.size() / rs;
   std::vector<std::vector<double>> halo_out(nn);
   send_.assign(nn, {});
+  // Each particle's own halo width (see Solver::halo_width_of).
+  std::vector<double> width(n_owned);
+  for (std::size_t p = 0; p < n_owned; ++p) {
+    width[p] = std::min(halo_, s.halo_width_of(&owned_records[p * rs])) - thin_;
+    if (narrow_ > 0) width[p] = std::min(width[p], narrow_);
+  }
   for (std::size_t k = 0; k < nn; ++k) {
     const SubdomainBox<D> b = dec_.box(nbrs_[k]);
     for (std::size_t p = 0; p < n_owned; ++p) {
       const double* rec = &owned_records[p * rs];  // record starts with the position
+      const double w = width[p];
       bool in = true;
-      for (int a = 0; a < D; ++a) in = in && rec[a] >= b.lo[a] - halo_ && rec[a] < b.hi[a] + halo_;
+      for (int a = 0; a < D; ++a) in = in && rec[a] >= b.lo[a] - w && rec[a] < b.hi[a] + w;
       if (!in) continue;
       send_[k].push_back(static_cast<std::uint32_t>(p));
       halo_out[k].insert(halo_out[k].end(), rec, rec + rs);

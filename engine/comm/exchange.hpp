@@ -54,7 +54,9 @@ class Exchange final : public Communicator<D> {
   MPI_Comm comm_;
   int rank_ = 0;
   Decomposition<D> dec_;
-  double halo_ = 0;
+  double halo_ = 0;   // the widest halo any particle needs (it decides the neighbours)
+  double thin_ = 0;   // SPH_TEST_FAULT=thin_halo: every halo this much too thin
+  double narrow_ = 0;  // SPH_TEST_FAULT=narrow_wall_halo: no halo wider than this (the Verlet radius)
   std::vector<int> nbrs_;
   // Halo plan, in the solver's current storage order: send_[k] lists local particles copied to
   // nbrs_[k]; recv_[k] lists where the copies from nbrs_[k] live, in the order they were sent.
@@ -68,7 +70,7 @@ class Exchange final : public Communicator<D> {
   bool initial_ = true;
   bool moved_ = false;                  // boundaries moved since the last redistribute
   std::array<double, 2 * D> crossed_{};  // see take_crossings()
-  std::string fault_;  // SPH_TEST_FAULT: no_corner | thin_halo | lose_migrant | jump (tests only)
+  std::string fault_;  // SPH_TEST_FAULT: no_corner | thin_halo | narrow_wall_halo | lose_migrant | jump (tests only)
 };
 
 extern template class Exchange<2>;

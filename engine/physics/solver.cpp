@@ -962,6 +962,22 @@ double Solver<D>::halo_width() const {
 }
 
 template <int D>
+double Solver<D>::halo_width_of(const double* rec) const {
+  // Every particle a neighbour's fluid can pair with lies within the Verlet radius of its box.
+  // The wider halo serves only the MLS of the neighbour's ghosts, whose nodes lie within
+  // (layers - 1/2) dx of a wall: only fluid within that plus the Verlet radius of a wall needs it.
+  const double rv = kernel_.support + skin_;
+  const bool ghost = rec[group_size(group_state) + 1] >= 0;
+  if (ghost) return rv;
+  const double reach = (wall_layers_ - 0.5) * p_.dx + rv;
+  for (int a = 0; a < D; ++a) {
+    if (rec[a] - tank_.min[a] < reach) return halo_width();
+    if (tank_.max[a] - rec[a] < reach && !(open_top_ && a == vertical_axis)) return halo_width();
+  }
+  return rv;
+}
+
+template <int D>
 void Solver<D>::attach(Communicator<D>* comm) {
   comm_ = comm;
   reshuffle();

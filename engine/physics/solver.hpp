@@ -98,6 +98,9 @@ class Solver {
   // Halo width the comm layer must provide: the Verlet radius, and for a ghost the distance to
   // its interpolation node plus the kernel support.
   double halo_width() const;
+  // The halo width one particle needs, from its record (group_record): the Verlet radius, or
+  // halo_width() for fluid near a wall (whose neighbours' ghost nodes may need it).
+  double halo_width_of(const double* record) const;
   // The case's global lattice (its interior is the domain the decomposition divides).
   double lattice_lo(int a) const { return global_.origin[a] + global_.cell; }
   double lattice_hi(int a) const { return global_.origin[a] + (global_.dims[a] - 1) * global_.cell; }
