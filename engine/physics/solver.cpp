@@ -436,7 +436,10 @@ void Solver<D>::ghost_pass() {
     // i.e. ∂p/∂n = ρ g·n at the wall.
     double dp = 0;
     for (int a = 0; a < D; ++a) dp += p_.gravity[a] * (x_[a][g] - gn.node[a]);
-    const double p_g = count > 0 ? terms::pressure_from_density(rho_n, p_.rho0, c2) + rho_n * dp : 0.0;
+    // No tension at a wall: a ghost never pulls fluid toward it. A splash or a thin film on the
+    // wall has p < 0 at its node; mirrored into the ghost, that suction drew film particles
+    // through the wall and drove them faster than c0 (measured: the 3D dam break's run-up).
+    const double p_g = count > 0 ? std::max(0.0, terms::pressure_from_density(rho_n, p_.rho0, c2) + rho_n * dp) : 0.0;
     pres_[g] = p_g;
     rho_[g] = terms::density_from_pressure(p_g, p_.rho0, c2);
     // Ghosts sit on the wall lattice: V = dx^D.

@@ -41,12 +41,13 @@ STUDY = {
     # t sqrt(g/H) = 6: past the first impact and the plateau window [3, 5]
     "dam_break_2d": {"H": 1.0, "sets": ["time.end=1.92", "output.gauge_interval=0.001"],
                      "levels": [25, 50, 71, 100], "ablation_level": 50},
-    # the 3D dam break (1 m wide): coarse resolutions only, to check its own target
-    "dam_break_3d": {"H": 1.0, "sets": ["time.end=1.92", "output.gauge_interval=0.002"],
-                     "levels": [10, 20, 25], "ablation_level": None},
     # 5 s: settling and the first seconds of rest (the 20 s run is in the stability table)
     "still_water_2d": {"H": 0.5, "sets": ["time.end=5", "output.gauge_interval=0.01"],
                        "levels": [10, 25, 50], "ablation_level": None},
+    # the 3D dam break (1 m wide): coarse resolutions only, to check its own target (H/dx = 25
+    # takes about 45 min on one core here)
+    "dam_break_3d": {"H": 1.0, "sets": ["time.end=1.92", "output.gauge_interval=0.002"],
+                     "levels": [10, 20], "ablation_level": None},
 }
 
 # Model ablation: each term switched off or varied, one at a time, against the shipped model.
@@ -331,10 +332,17 @@ def main():
     ap.add_argument("--build", default=os.path.join(ROOT, "build"))
     ap.add_argument("--work", default="/tmp/sph-study")
     ap.add_argument("--jobs", type=int, default=1, help="runs side by side (each one rank)")
+    ap.add_argument("--only", choices=["resolution", "ablation"],
+                    help="run just these runs into the work folder and write no results (to split the work)")
     args = ap.parse_args()
     args.pool = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, args.jobs))
     os.makedirs(args.work, exist_ok=True)
     os.makedirs(RESULTS, exist_ok=True)
+    if args.only:
+        runs = resolution_runs(args) if args.only == "resolution" else ablation_runs(args)
+        for f in runs:
+            f.result()
+        return
     records = [f.result() for f in resolution_runs(args) + ablation_runs(args)]
     out = [{k: v for k, v in r.items() if k != "dir"} for r in records]
     path = os.path.join(RESULTS, "accuracy_vs_cost.json")
