@@ -3,7 +3,7 @@
 enough for CI. The tolerances are argued in the README from the full study (study.py); each check
 prints what it measured.
     stability_checks.py ENGINE CHECK WORKDIR
-CHECK: delta_noise | shifting_order | dt_edge | still_water_long | impact_bounded
+CHECK: delta_noise | shifting_order | dt_edge | still_water_long | impact_bounded | impact_3d
 """
 import glob
 import json
@@ -18,6 +18,10 @@ import metrics  # noqa: E402
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 DAM = os.path.join(ROOT, "engine", "cases", "dam_break_2d.json")
 STILL = os.path.join(ROOT, "engine", "cases", "still_water_2d.json")
+DAM3 = os.path.join(ROOT, "engine", "cases", "dam_break_3d.json")
+# The study (results/accuracy_vs_cost.json) measures the 3D plateau 0.155 rho g H off Buchner's at
+# H/dx = 10 (0.037 at H/dx = 20): this coarse check bounds it, it does not claim the target.
+PLATEAU_3D_H10 = 0.25
 # H/dx = 25, to t sqrt(g/H) = 6 (first impact and the plateau window)
 DAM_SETS = ["particle_spacing=0.04", "time.end=1.92", "output.gauge_interval=0.001", "output.snapshot_interval=0"]
 
@@ -132,9 +136,26 @@ def impact_bounded(engine, work):
     m = metrics.run_metrics(f"{work}/impact")
     print(f"exit {rc}; wall pressure {m['p_min']:.2f} .. {m['p_max']:.2f} rho g H; plateau {m.get('plateau'):.3f}")
     ok = check(rc == 0, "the impact run completes")
-    ok &= check(-10 < m["p_min"] and m["p_max"] < 10, "the wall pressure stays within +-10 rho g H")
+    # the study at H/dx = 25: -0.88 .. 3.37 rho g H, and up to 5.5 with a fixed dt at the CFL edge
+    ok &= check(-6 < m["p_min"] and m["p_max"] < 6, "the wall pressure stays within +-6 rho g H")
     ok &= check(abs(m["plateau_err"]) < 0.1, "the plateau is within 0.1 rho g H of Buchner's")
     ok &= check(finite_outputs(f"{work}/impact"), "the outputs are finite")
+    return ok
+
+
+def impact_3d(engine, work):
+    # The 3D dam break at H/dx = 10 through the impact and the run-up film on the right wall,
+    # where the ghost MLS once extrapolated the film's density and the run blew up (t = 0.96 s).
+    rc, err = run(engine, DAM3, f"{work}/impact3d", ["particle_spacing=0.1", "time.end=1.92", "output.gauge_interval=0.002",
+                                                    "output.snapshot_interval=0.96"])
+    m = metrics.run_metrics(f"{work}/impact3d")
+    print(f"exit {rc}; wall pressure {m['p_min']:.2f} .. {m['p_max']:.2f} rho g H; plateau {m.get('plateau'):.3f}; "
+          f"front RMS {m.get('front_rms_H'):.3f} H")
+    ok = check(rc == 0, f"the 3D impact run completes {err.strip()}")
+    ok &= check(-10 < m["p_min"] and m["p_max"] < 10, "the wall pressure stays within +-10 rho g H")
+    ok &= check(m["front_rms_H"] <= 0.35, "the front is within the case's target, 0.35 H")
+    ok &= check(abs(m["plateau_err"]) < PLATEAU_3D_H10, f"the plateau is within {PLATEAU_3D_H10} rho g H of Buchner's")
+    ok &= check(finite_outputs(f"{work}/impact3d"), "the outputs are finite")
     return ok
 
 
