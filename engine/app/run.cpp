@@ -176,11 +176,16 @@ class Runner {
   // distances of the particles that crossed since the last check. One allgather carries each
   // rank's load and its crossings. Returns seconds.
   double balance_check(double sph_s, double cpu_s) {
-    if (!exchange_ || cfg_.lb_measure == "none" || solver_.steps() % cfg_.lb_interval != 0) return 0.0;
+    if (!exchange_ || cfg_.lb_measure == "none") return 0.0;
+    // The time measures are summed over the steps since the last check, not one step's.
+    lb_sph_s_ += sph_s;
+    lb_cpu_s_ += cpu_s;
+    if (solver_.steps() % cfg_.lb_interval != 0) return 0.0;
     const double t0 = MPI_Wtime();
     constexpr int w = 1 + 2 * D;
     std::array<double, w> mine{};
-    mine[0] = local_load(cfg_.lb_measure, sph_s, cpu_s);
+    mine[0] = local_load(cfg_.lb_measure, lb_sph_s_, lb_cpu_s_);
+    lb_sph_s_ = lb_cpu_s_ = 0.0;
     const auto crossed = exchange_->take_crossings();
     std::copy(crossed.begin(), crossed.end(), mine.begin() + 1);
     std::vector<double> all(static_cast<std::size_t>(ranks_ * w));
@@ -245,12 +250,15 @@ class Runner {
       }
       if (t >= t_end) break;
       const double c0 = exchange_ ? exchange_->comm_seconds() : 0.0;
+      const double cc0 = exchange_ ? exchange_->comm_cpu_seconds() : 0.0;
       const double w0 = MPI_Wtime(), cpu0 = thread_cpu_seconds();
       const double dt = solver_.step();
       bad = global_instability();  // part of the step: its reduction also carries the next dt
       const double comm_s = (exchange_ ? exchange_->comm_seconds() : 0.0) - c0;
       const double wall_s = MPI_Wtime() - w0;
-      const double cpu_s = thread_cpu_seconds() - cpu0;
+      // CPU time of the SPH work: without the CPU an MPI wait spends spinning, which would make
+      // the rank that waits most look the busiest to the cpu_time balancer.
+      const double cpu_s = thread_cpu_seconds() - cpu0 - ((exchange_ ? exchange_->comm_cpu_seconds() : 0.0) - cc0);
       const double lb_s = bad ? 0.0 : balance_check(wall_s - comm_s, cpu_s);
       step_record(dt, wall_s - comm_s, cpu_s, comm_s, lb_s, wall_s + lb_s);
       if (bad) {
@@ -536,6 +544,7 @@ class Runner {
   int initial_iterations_ = 0;
   double initial_e_max_ = 0;
   std::ofstream gauges_;
+  double lb_sph_s_ = 0, lb_cpu_s_ = 0;  // load since the last balance check
   std::optional<io::XdmfSeries> xdmf_;
   int snapshots_ = 0;
   double last_snap_time_ = -1;

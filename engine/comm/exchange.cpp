@@ -1,11 +1,20 @@
 #include "comm/exchange.hpp"
 
 #include <algorithm>
+#include <ctime>
 #include <cstdlib>
 #include <sstream>
 #include <stdexcept>
 
 namespace sph::comm {
+
+namespace {
+double thread_cpu() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+}  // namespace
 
 template <int D>
 Exchange<D>::Exchange(MPI_Comm comm, Decomposition<D> decomposition, double halo_width, double cell)
@@ -32,7 +41,7 @@ template <int D>
 std::vector<std::vector<double>> Exchange<D>::exchange(const std::vector<std::vector<double>>& buf, int tag) {
   // One round of messages: every send is posted, then each neighbour's message is probed for
   // its size and received (the sizes need no round of their own).
-  const double t0 = MPI_Wtime();
+  const double t0 = MPI_Wtime(), c0 = thread_cpu();
   const std::size_t nn = nbrs_.size();
   std::vector<MPI_Request> req(nn);
   for (std::size_t k = 0; k < nn; ++k)
@@ -48,6 +57,7 @@ std::vector<std::vector<double>> Exchange<D>::exchange(const std::vector<std::ve
   }
   MPI_Waitall(static_cast<int>(nn), req.data(), MPI_STATUSES_IGNORE);
   comm_seconds_ += MPI_Wtime() - t0;
+  comm_cpu_seconds_ += thread_cpu() - c0;
   return in;
 }
 
@@ -152,7 +162,7 @@ void Exchange<D>::reordered(const std::vector<std::uint32_t>& order) {
 template <int D>
 void Exchange<D>::begin_refresh(Solver<D>& s, int group) {
   if (pending_group_ >= 0) throw std::logic_error("halo refresh started while another is in flight");
-  const double t0 = MPI_Wtime();
+  const double t0 = MPI_Wtime(), c0 = thread_cpu();
   const int gs = Solver<D>::group_size(group);
   const std::size_t nn = nbrs_.size();
   refresh_out_.resize(nn);
@@ -172,12 +182,13 @@ void Exchange<D>::begin_refresh(Solver<D>& s, int group) {
   }
   pending_group_ = group;
   comm_seconds_ += MPI_Wtime() - t0;
+  comm_cpu_seconds_ += thread_cpu() - c0;
 }
 
 template <int D>
 void Exchange<D>::end_refresh(Solver<D>& s) {
   if (pending_group_ < 0) return;
-  const double t0 = MPI_Wtime();
+  const double t0 = MPI_Wtime(), c0 = thread_cpu();
   const std::size_t nn = nbrs_.size();
   std::vector<MPI_Status> st(refresh_req_.size());
   MPI_Waitall(static_cast<int>(refresh_req_.size()), refresh_req_.data(), st.data());
@@ -191,13 +202,15 @@ void Exchange<D>::end_refresh(Solver<D>& s) {
   }
   pending_group_ = -1;
   comm_seconds_ += MPI_Wtime() - t0;
+  comm_cpu_seconds_ += thread_cpu() - c0;
 }
 
 template <int D>
 void Exchange<D>::max(double* v, int n) {
-  const double t0 = MPI_Wtime();
+  const double t0 = MPI_Wtime(), c0 = thread_cpu();
   MPI_Allreduce(MPI_IN_PLACE, v, n, MPI_DOUBLE, MPI_MAX, comm_);
   comm_seconds_ += MPI_Wtime() - t0;
+  comm_cpu_seconds_ += thread_cpu() - c0;
 }
 
 template <int D>

@@ -46,6 +46,8 @@ class Exchange final : public Communicator<D> {
   const std::vector<int>& neighbours() const { return nbrs_; }
   std::size_t halo_count() const;
   double comm_seconds() const { return comm_seconds_; }
+  // Thread CPU time spent inside the communication layer (an MPI wait may spin on the CPU).
+  double comm_cpu_seconds() const { return comm_cpu_seconds_; }
 
  private:
   // Sends buf[k] to nbrs_[k] and returns what each neighbour sent (any sizes).
@@ -66,7 +68,7 @@ class Exchange final : public Communicator<D> {
   int pending_group_ = -1;
   std::vector<std::vector<double>> refresh_out_, refresh_in_;
   std::vector<MPI_Request> refresh_req_;
-  double comm_seconds_ = 0;
+  double comm_seconds_ = 0, comm_cpu_seconds_ = 0;
   bool initial_ = true;
   bool moved_ = false;                  // boundaries moved since the last redistribute
   std::array<double, 2 * D> crossed_{};  // see take_crossings()
