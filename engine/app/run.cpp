@@ -249,16 +249,17 @@ class Runner {
         while (next_snap <= t) next_snap += cfg_.snapshot_interval;
       }
       if (t >= t_end) break;
-      const double c0 = exchange_ ? exchange_->comm_seconds() : 0.0;
-      const double cc0 = exchange_ ? exchange_->comm_cpu_seconds() : 0.0;
+      const auto comm_wall = [&] { return exchange_ ? exchange_->comm_seconds() : 0.0; };
+      const auto comm_cpu = [&] { return exchange_ ? exchange_->comm_cpu_seconds() : 0.0; };
+      const double c0 = comm_wall(), cc0 = comm_cpu();
       const double w0 = MPI_Wtime(), cpu0 = thread_cpu_seconds();
       const double dt = solver_.step();
       bad = global_instability();  // part of the step: its reduction also carries the next dt
-      const double comm_s = (exchange_ ? exchange_->comm_seconds() : 0.0) - c0;
+      const double comm_s = comm_wall() - c0;
       const double wall_s = MPI_Wtime() - w0;
       // CPU time of the SPH work: without the CPU an MPI wait spends spinning, which would make
       // the rank that waits most look the busiest to the cpu_time balancer.
-      const double cpu_s = thread_cpu_seconds() - cpu0 - ((exchange_ ? exchange_->comm_cpu_seconds() : 0.0) - cc0);
+      const double cpu_s = thread_cpu_seconds() - cpu0 - (comm_cpu() - cc0);
       const double lb_s = bad ? 0.0 : balance_check(wall_s - comm_s, cpu_s);
       step_record(dt, wall_s - comm_s, cpu_s, comm_s, lb_s, wall_s + lb_s);
       if (bad) {

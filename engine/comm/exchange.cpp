@@ -14,6 +14,17 @@ double thread_cpu() {
   clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
   return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
+
+// Adds the wall and thread CPU time of a scope to the communication totals.
+struct CommTimer {
+  double& wall;
+  double& cpu;
+  double t0 = MPI_Wtime(), c0 = thread_cpu();
+  ~CommTimer() {
+    wall += MPI_Wtime() - t0;
+    cpu += thread_cpu() - c0;
+  }
+};
 }  // namespace
 
 template <int D>
@@ -41,7 +52,7 @@ template <int D>
 std::vector<std::vector<double>> Exchange<D>::exchange(const std::vector<std::vector<double>>& buf, int tag) {
   // One round of messages: every send is posted, then each neighbour's message is probed for
   // its size and received (the sizes need no round of their own).
-  const double t0 = MPI_Wtime(), c0 = thread_cpu();
+  CommTimer timer{comm_seconds_, comm_cpu_seconds_};
   const std::size_t nn = nbrs_.size();
   std::vector<MPI_Request> req(nn);
   for (std::size_t k = 0; k < nn; ++k)
@@ -56,8 +67,6 @@ std::vector<std::vector<double>> Exchange<D>::exchange(const std::vector<std::ve
     MPI_Recv(in[k].data(), count, MPI_DOUBLE, nbrs_[k], tag, comm_, MPI_STATUS_IGNORE);
   }
   MPI_Waitall(static_cast<int>(nn), req.data(), MPI_STATUSES_IGNORE);
-  comm_seconds_ += MPI_Wtime() - t0;
-  comm_cpu_seconds_ += thread_cpu() - c0;
   return in;
 }
 
@@ -162,7 +171,7 @@ void Exchange<D>::reordered(const std::vector<std::uint32_t>& order) {
 template <int D>
 void Exchange<D>::begin_refresh(Solver<D>& s, int group) {
   if (pending_group_ >= 0) throw std::logic_error("halo refresh started while another is in flight");
-  const double t0 = MPI_Wtime(), c0 = thread_cpu();
+  CommTimer timer{comm_seconds_, comm_cpu_seconds_};
   const int gs = Solver<D>::group_size(group);
   const std::size_t nn = nbrs_.size();
   refresh_out_.resize(nn);
@@ -181,14 +190,12 @@ void Exchange<D>::begin_refresh(Solver<D>& s, int group) {
     MPI_Isend(out.data(), static_cast<int>(out.size()), MPI_DOUBLE, nbrs_[k], tag, comm_, &refresh_req_[nn + k]);
   }
   pending_group_ = group;
-  comm_seconds_ += MPI_Wtime() - t0;
-  comm_cpu_seconds_ += thread_cpu() - c0;
 }
 
 template <int D>
 void Exchange<D>::end_refresh(Solver<D>& s) {
   if (pending_group_ < 0) return;
-  const double t0 = MPI_Wtime(), c0 = thread_cpu();
+  CommTimer timer{comm_seconds_, comm_cpu_seconds_};
   const std::size_t nn = nbrs_.size();
   std::vector<MPI_Status> st(refresh_req_.size());
   MPI_Waitall(static_cast<int>(refresh_req_.size()), refresh_req_.data(), st.data());
@@ -201,16 +208,12 @@ void Exchange<D>::end_refresh(Solver<D>& s) {
     for (std::size_t p = 0; p < recv_[k].size(); ++p) s.unpack(pending_group_, recv_[k][p], &refresh_in_[k][p * gs]);
   }
   pending_group_ = -1;
-  comm_seconds_ += MPI_Wtime() - t0;
-  comm_cpu_seconds_ += thread_cpu() - c0;
 }
 
 template <int D>
 void Exchange<D>::max(double* v, int n) {
-  const double t0 = MPI_Wtime(), c0 = thread_cpu();
+  CommTimer timer{comm_seconds_, comm_cpu_seconds_};
   MPI_Allreduce(MPI_IN_PLACE, v, n, MPI_DOUBLE, MPI_MAX, comm_);
-  comm_seconds_ += MPI_Wtime() - t0;
-  comm_cpu_seconds_ += thread_cpu() - c0;
 }
 
 template <int D>

@@ -164,7 +164,7 @@ Solver<D>::Solver(const io::CaseConfig& cfg) {
   // Global lattice: cells of kernel support plus a skin that covers the motion within a step.
   skin_ = std::max(p_.cfl, 0.1) * p_.h;
   Lattice<D>& lat = cells_.lattice;
-  lat.cell = kernel_.support + skin_;
+  lat.cell = verlet_radius();
   for (int a = 0; a < D; ++a) {
     double lo = tank_.min[a] - layers * dx;
     double hi = tank_.max[a] + layers * dx;
@@ -207,7 +207,8 @@ void Solver<D>::for_each_fluid_near(std::uint32_t cell, Fn&& fn) const {
   const std::uint32_t* fend = fluid_end_.data();
   for (const std::int64_t off : rows_)
     for (std::int64_t c = static_cast<std::int64_t>(cell) + off, e = c + 3; c < e; ++c)
-      for (std::uint32_t j = start[c]; j < fend[c]; ++j) fn(j);
+      for (std::uint32_t j = start[c]; j < fend[c]; ++j)
+        if (fn(j)) return;
 }
 
 template <int D>
@@ -278,7 +279,7 @@ void Solver<D>::sort_particles() {
   // owned fluid particle. Each pair is evaluated once and scattered to both (Newton's third law).
   // A particle's sum then runs over its pairs in one fixed order on every rank: first the pairs
   // (k, i) with k before i, as k ascends, then its own pairs (i, j) as j ascends.
-  const double rv = kernel_.support + skin_;
+  const double rv = verlet_radius();
   const double rv2 = rv * rv;
   need_.assign(n, 0);
   for (const std::uint32_t i : fluid_idx_) need_[i] = 1;
@@ -305,15 +306,13 @@ void Solver<D>::sort_particles() {
       if (!need_[k]) {  // a ghost or a halo copy: only its pairs with owned fluid
         for_each_fluid_near(cells_.cell[k], [&](std::uint32_t j) {
           if (j >= first && need_[j]) consider(j);
+          return false;
         });
-        verlet_off_[k + 1] = static_cast<std::uint32_t>(verlet_j_.size());
-        continue;
+      } else {
+        for_each_neighbour_range(cells_.cell[k], [&](std::uint32_t b, std::uint32_t e) {
+          for (std::uint32_t j = std::max(b, first); j < e; ++j) consider(j);
+        });
       }
-      for_each_neighbour_range(cells_.cell[k], [&](std::uint32_t b, std::uint32_t e) {
-        for (std::uint32_t j = std::max(b, first); j < e; ++j) {
-          consider(j);
-        }
-      });
     }
     verlet_off_[k + 1] = static_cast<std::uint32_t>(verlet_j_.size());
   }
@@ -328,19 +327,20 @@ void Solver<D>::select_active_ghosts() {
   // order, for ghost_pass. The halo (halo_width) holds every fluid particle within that radius of
   // an owned ghost, so the selection is the same on every decomposition. Inactive ghosts hold
   // the dry-wall state (p = 0, ρ = ρ0, u = 0) that ghost_pass gives a node with no fluid.
-  const double rv = kernel_.support + skin_;
+  const double rv = verlet_radius();
   const double rv2 = rv * rv;
   const double s2 = kernel_.support * kernel_.support;
   const auto outside = static_cast<std::uint32_t>(cells_.lattice.cell_count());
   ghost_active_.clear();
   gnode_off_.assign(1, 0);
   gnode_j_.clear();
+  // fn(j) for each fluid particle within sqrt(r2max) of c, until fn returns true.
   auto fluid_within = [&](std::uint32_t cell, const double* c, double r2max, auto&& fn) {
     if (cell >= outside) return;
     for_each_fluid_near(cell, [&](std::uint32_t j) {
       double r2 = 0;
       for (int a = 0; a < D; ++a) r2 += (x_[a][j] - c[a]) * (x_[a][j] - c[a]);
-      if (r2 < r2max) fn(j);
+      return r2 < r2max && fn(j);
     });
   };
   for (const std::uint32_t g : ghost_idx_) {
@@ -352,7 +352,7 @@ void Solver<D>::select_active_ghosts() {
       for (int a = 0; a < D; ++a) r2 += (xg[a] - pr[a]) * (xg[a] - pr[a]);
       active = active || r2 < s2;
     }
-    if (!active) fluid_within(cells_.cell[g], xg, rv2, [&](std::uint32_t) { active = true; });
+    if (!active) fluid_within(cells_.cell[g], xg, rv2, [&](std::uint32_t) { return active = true; });
     if (!active) {
       pres_[g] = 0.0;
       rho_[g] = p_.rho0;
@@ -362,7 +362,10 @@ void Solver<D>::select_active_ghosts() {
     }
     const GhostNode<D>& gn = ghosts_[static_cast<std::size_t>(ghost_ref_[g])];
     ghost_active_.push_back(g);
-    fluid_within(gn.node_cell, gn.node.data(), rv2, [&](std::uint32_t j) { gnode_j_.push_back(j); });
+    fluid_within(gn.node_cell, gn.node.data(), rv2, [&](std::uint32_t j) {
+      gnode_j_.push_back(j);
+      return false;
+    });
     gnode_off_.push_back(static_cast<std::uint32_t>(gnode_j_.size()));
   }
 }
@@ -961,7 +964,7 @@ double Solver<D>::halo_width() const {
   // A ghost at depth d has its node at 2d from it: with the subdomain edge inside the wall the
   // node lies up to 2 (layers - 1/2) dx outside the box, and its MLS needs fluid within the
   // support (plus the skin the fluid may move within a step). That also covers the Verlet radius.
-  return 2.0 * (wall_layers_ - 0.5) * p_.dx + kernel_.support + skin_;
+  return 2.0 * (wall_layers_ - 0.5) * p_.dx + verlet_radius();
 }
 
 template <int D>
@@ -969,7 +972,7 @@ double Solver<D>::halo_width_of(const double* rec) const {
   // Every particle a neighbour's fluid can pair with lies within the Verlet radius of its box.
   // The wider halo serves only the MLS of the neighbour's ghosts, whose nodes lie within
   // (layers - 1/2) dx of a wall: only fluid within that plus the Verlet radius of a wall needs it.
-  const double rv = kernel_.support + skin_;
+  const double rv = verlet_radius();
   const bool ghost = rec[group_size(group_state) + 1] >= 0;
   if (ghost) return rv;
   const double reach = (wall_layers_ - 0.5) * p_.dx + rv;

@@ -182,11 +182,13 @@ class Solver {
   void force_pass();
   template <class Fn>
   void for_each_neighbour_range(std::uint32_t cell, Fn&& fn) const;
-  // Every fluid particle (owned or halo) in the stencil of `cell`, in canonical order.
+  // fn(j) for every fluid particle (owned or halo) in the stencil of `cell`, in canonical order,
+  // until fn returns true.
   template <class Fn>
   void for_each_fluid_near(std::uint32_t cell, Fn&& fn) const;
   void keep_inside_walls();
   void select_active_ghosts();
+  double verlet_radius() const { return kernel_.support + skin_; }  // support + skin: lists, cells
   double dt_from(const std::array<double, 2>& maxima) const;
 
   SolverParams p_;
