@@ -32,14 +32,17 @@ ROOT = os.path.abspath(os.path.join(HERE, "..", ".."))
 RESULTS = os.path.join(HERE, "results")
 CASES = os.path.join(ROOT, "engine", "cases")
 
+BASE_2D_DAM = ["physics.alpha=0.01"]
+
 # Per case: its column height H, the run length, the gauge interval, the resolutions (H/dx) of
 # the resolution study, and the resolution of the ablation. Every level fills the fluid blocks
 # with a whole number of particles (M&M's column is H/2 wide: H/dx even).
 STUDY = {
     "martin_moyce_2d": {"H": 0.1143, "sets": ["time.end=0.2", "output.gauge_interval=0.001"],
                         "levels": [24, 50, 100, 200], "ablation_level": 50},
-    # t sqrt(g/H) = 6: past the first impact and the plateau window [3, 5]
-    "dam_break_2d": {"H": 1.0, "sets": ["time.end=1.92", "output.gauge_interval=0.001"],
+    # t sqrt(g/H) = 6: past the first impact and the plateau window [3, 5]. The study's base model
+    # keeps alpha = 0.01, the one it was run from; its ablation chose the case's alpha = 0.02.
+    "dam_break_2d": {"H": 1.0, "sets": ["time.end=1.92", "output.gauge_interval=0.001"] + BASE_2D_DAM,
                      "levels": [25, 50, 71, 100], "ablation_level": 50},
     # 5 s: settling and the first seconds of rest (the 20 s run is in the stability table)
     "still_water_2d": {"H": 0.5, "sets": ["time.end=5", "output.gauge_interval=0.01"],
@@ -274,20 +277,21 @@ def stability(args, records):
     rows.append(("fixed dt above the CFL bound", f"exit {rc} before the first step: \"{msg.splitlines()[-1] if msg else ''}\""))
     if bound:
         for frac in (0.99, 1.0):
-            r = run_case(args, "dam_break_2d", f"dt_edge_{frac}", ["particle_spacing=0.04", "time.end=1.92",
+            r = run_case(args, "dam_break_2d", f"dt_edge_{frac}", BASE_2D_DAM + ["particle_spacing=0.04", "time.end=1.92",
                          f"time.dt={bound * frac:.9g}", "output.snapshot_interval=0.5"], "stability")
             s = json.load(open(os.path.join(r["dir"], "summary.json")))
             rows.append((f"fixed dt = {frac} x bound ({bound * frac:.3g} s), H/dx = 25, to t sqrt(g/H) = 6",
                          f"{s['status']}{': ' + s['error'] if 'error' in s else ''}; outputs finite: {no_nan_in_outputs(r['dir'])}; "
                          f"wall pressure {fmt(r['metrics'].get('p_min'))} .. {fmt(r['metrics'].get('p_max'))} rho g H"))
     # long still water
-    r = run_case(args, "still_water_2d", "long_20s", ["time.end=20", "output.gauge_interval=0.05"], "stability")
+    r = run_case(args, "still_water_2d", "long_20s", ["particle_spacing=0.05", "time.end=20", "output.gauge_interval=0.05"],
+                 "stability")
     summary, g = metrics.read_run(r["dir"])
     import numpy as np
     h0 = 0.5
     late = g["t"] >= 18
     p_ref = 1000 * 9.81 * h0
-    rows.append((f"still water, 20 s (H/dx = {h0 / summary['resolved_case']['particle_spacing']:g}, the case's default)",
+    rows.append((f"still water, 20 s (H/dx = {h0 / summary['resolved_case']['particle_spacing']:g})",
                  f"{summary['status']}; surface {float(np.mean(g['surface'][late])):.4f} m (initial {h0}); "
                  f"bottom pressure {float(np.mean(g['p_bottom'][late])) / p_ref:.4f} rho g h; "
                  f"kinetic energy at the end {float(g['kinetic_energy'][-1]):.3g} J/m; "
