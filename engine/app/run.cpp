@@ -235,6 +235,7 @@ class Runner {
     std::string status = "completed";
     std::optional<Instability> bad;
     const auto t_loop = Clock::now();
+    if (exchange_) phase_base_ = exchange_->phase_seconds();  // the step loop's share only
     double last_progress = -1;
     for (;;) {
       const double t = solver_.time();
@@ -288,9 +289,13 @@ class Runner {
     const int ranks = ranks_;
     const double steps = static_cast<double>(std::max<std::int64_t>(solver_.steps(), 1));
     // Per-rank totals, gathered to rank 0.
-    const double mine[4] = {sph_total_, comm_total_, cpu_total_, static_cast<double>(solver_.fluid_index().size())};
-    std::vector<double> all(4 * static_cast<std::size_t>(ranks));
-    MPI_Gather(mine, 4, MPI_DOUBLE, all.data(), 4, MPI_DOUBLE, 0, MPI_COMM_WORLD);
+    // Per rank: SPH, comm and CPU totals, fluid particles, then the comm time by phase.
+    using Ex = comm::Exchange<D>;
+    constexpr int nv = 4 + Ex::n_phases;
+    double mine[nv] = {sph_total_, comm_total_, cpu_total_, static_cast<double>(solver_.fluid_index().size())};
+    for (int p = 0; p < Ex::n_phases; ++p) mine[4 + p] = exchange_ ? exchange_->phase_seconds()[p] - phase_base_[p] : 0.0;
+    std::vector<double> all(nv * static_cast<std::size_t>(ranks));
+    MPI_Gather(mine, nv, MPI_DOUBLE, all.data(), nv, MPI_DOUBLE, 0, MPI_COMM_WORLD);
     long lost = static_cast<long>(solver_.lost()), lost_all = 0;
     MPI_Reduce(&lost, &lost_all, 1, MPI_LONG, MPI_SUM, 0, MPI_COMM_WORLD);
     unsigned long long refl = solver_.wall_reflections(), refl_all = 0;
@@ -312,8 +317,11 @@ class Runner {
     if (rank_ != 0) return bad ? exit_unstable : exit_ok;
     io::json per_rank = io::json::array();
     for (int r = 0; r < ranks; ++r) {
-      const double* v = &all[4 * static_cast<std::size_t>(r)];
-      per_rank.push_back({{"rank", r}, {"sph_time", v[0]}, {"comm_time", v[1]}, {"sph_cpu", v[2]}, {"n_fluid", static_cast<long>(v[3])}});
+      const double* v = &all[nv * static_cast<std::size_t>(r)];
+      io::json phases = io::json::object();
+      for (int p = 0; p < Ex::n_phases; ++p) phases[Ex::phase_name(p)] = v[4 + p];
+      per_rank.push_back({{"rank", r}, {"sph_time", v[0]}, {"comm_time", v[1]}, {"sph_cpu", v[2]},
+                          {"n_fluid", static_cast<long>(v[3])}, {"comm_phases", phases}});
     }
     io::json s;
     s["per_rank"] = per_rank;
@@ -537,6 +545,7 @@ class Runner {
   Solver<D> solver_;
   std::optional<comm::Exchange<D>> exchange_;
   std::ofstream telemetry_;
+  std::array<double, comm::Exchange<D>::n_phases> phase_base_{};
   double sph_total_ = 0, cpu_total_ = 0, comm_total_ = 0, lb_total_ = 0, step_total_ = 0, telemetry_total_ = 0;
   std::vector<double> step_cpu_;
   TelemetryBatch tel_fill_, tel_flight_;

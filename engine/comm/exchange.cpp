@@ -15,13 +15,17 @@ double thread_cpu() {
   return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
 
-// Adds the wall and thread CPU time of a scope to the communication totals.
+// Adds the wall and thread CPU time of a scope to the communication totals and its wall time to
+// one phase's.
 struct CommTimer {
   double& wall;
   double& cpu;
+  double& phase;
   double t0 = MPI_Wtime(), c0 = thread_cpu();
   ~CommTimer() {
-    wall += MPI_Wtime() - t0;
+    const double w = MPI_Wtime() - t0;
+    wall += w;
+    phase += w;
     cpu += thread_cpu() - c0;
   }
 };
@@ -52,7 +56,7 @@ template <int D>
 std::vector<std::vector<double>> Exchange<D>::exchange(const std::vector<std::vector<double>>& buf, int tag) {
   // One round of messages: every send is posted, then each neighbour's message is probed for
   // its size and received (the sizes need no round of their own).
-  CommTimer timer{comm_seconds_, comm_cpu_seconds_};
+  CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[tag == 100 ? phase_migrate : phase_halo]};
   const std::size_t nn = nbrs_.size();
   std::vector<MPI_Request> req(nn);
   for (std::size_t k = 0; k < nn; ++k)
@@ -171,7 +175,7 @@ void Exchange<D>::reordered(const std::vector<std::uint32_t>& order) {
 template <int D>
 void Exchange<D>::begin_refresh(Solver<D>& s, int group) {
   if (pending_group_ >= 0) throw std::logic_error("halo refresh started while another is in flight");
-  CommTimer timer{comm_seconds_, comm_cpu_seconds_};
+  CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[refresh_phase(group)]};
   const int gs = Solver<D>::group_size(group);
   const std::size_t nn = nbrs_.size();
   refresh_out_.resize(nn);
@@ -195,7 +199,7 @@ void Exchange<D>::begin_refresh(Solver<D>& s, int group) {
 template <int D>
 void Exchange<D>::end_refresh(Solver<D>& s) {
   if (pending_group_ < 0) return;
-  CommTimer timer{comm_seconds_, comm_cpu_seconds_};
+  CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[refresh_phase(pending_group_)]};
   const std::size_t nn = nbrs_.size();
   std::vector<MPI_Status> st(refresh_req_.size());
   MPI_Waitall(static_cast<int>(refresh_req_.size()), refresh_req_.data(), st.data());
@@ -212,7 +216,7 @@ void Exchange<D>::end_refresh(Solver<D>& s) {
 
 template <int D>
 void Exchange<D>::max(double* v, int n) {
-  CommTimer timer{comm_seconds_, comm_cpu_seconds_};
+  CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[phase_reduce]};
   MPI_Allreduce(MPI_IN_PLACE, v, n, MPI_DOUBLE, MPI_MAX, comm_);
 }
 

@@ -48,10 +48,21 @@ class Exchange final : public Communicator<D> {
   double comm_seconds() const { return comm_seconds_; }
   // Thread CPU time spent inside the communication layer (an MPI wait may spin on the CPU).
   double comm_cpu_seconds() const { return comm_cpu_seconds_; }
+  // Where the communication wall time went: migration, halo rebuild, the refresh of each field
+  // group, and the reductions. Mostly waiting for a slower neighbour on a shared-memory node.
+  enum Phase : int { phase_migrate = 0, phase_halo, phase_state, phase_gradient, phase_reduce, n_phases };
+  static constexpr const char* phase_name(int p) {
+    constexpr const char* names[n_phases] = {"migrate", "halo", "refresh_state", "refresh_gradient", "reduce"};
+    return names[p];
+  }
+  const std::array<double, n_phases>& phase_seconds() const { return phase_seconds_; }
 
  private:
   // Sends buf[k] to nbrs_[k] and returns what each neighbour sent (any sizes).
   std::vector<std::vector<double>> exchange(const std::vector<std::vector<double>>& buf, int tag);
+  static int refresh_phase(int group) {
+    return group == Solver<D>::group_state ? phase_state : phase_gradient;
+  }
 
   MPI_Comm comm_;
   int rank_ = 0;
@@ -69,6 +80,7 @@ class Exchange final : public Communicator<D> {
   std::vector<std::vector<double>> refresh_out_, refresh_in_;
   std::vector<MPI_Request> refresh_req_;
   double comm_seconds_ = 0, comm_cpu_seconds_ = 0;
+  std::array<double, n_phases> phase_seconds_{};
   bool initial_ = true;
   bool moved_ = false;                  // boundaries moved since the last redistribute
   std::array<double, 2 * D> crossed_{};  // see take_crossings()

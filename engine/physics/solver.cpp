@@ -246,13 +246,16 @@ void Solver<D>::sort_particles() {
   const auto outside = static_cast<std::uint32_t>(cells_.lattice.cell_count());
   fluid_idx_.clear();
   ghost_idx_.clear();
+  halo_ghost_idx_.clear();
   lost_ = 0;
   for (std::size_t i = 0; i < n; ++i) {
-    if (!owned_[i]) continue;  // halo copies: neighbours only, computed by their owners
     if (ghost_ref_[i] >= 0) {
-      ghost_idx_.push_back(static_cast<std::uint32_t>(i));
+      // Ghosts, owned and halo copies alike: their values are interpolated here (see ghost_pass).
+      (owned_[i] ? ghost_idx_ : halo_ghost_idx_).push_back(static_cast<std::uint32_t>(i));
       auto& gn = ghosts_[static_cast<std::size_t>(ghost_ref_[i])];
       gn.node_cell = cells_.lattice.cell_of(gn.node.data());
+    } else if (!owned_[i]) {
+      continue;  // halo fluid: neighbours only, advanced by its owner
     } else if (cells_.cell[i] == outside) {
       lost_flag_[i] = 1;  // left the lattice: frozen, kept for output, counted as lost
       ++lost_;
@@ -324,9 +327,13 @@ void Solver<D>::select_active_ghosts() {
   // A ghost's values matter in this step only if a fluid particle (owned or a halo copy) can come
   // within the kernel support of it, or it lies in a pressure probe's support. Those ghosts are
   // active: each keeps the fluid particles within support + skin of its node, in the canonical
-  // order, for ghost_pass. The halo (halo_width) holds every fluid particle within that radius of
-  // an owned ghost, so the selection is the same on every decomposition. Inactive ghosts hold
-  // the dry-wall state (p = 0, ρ = ρ0, u = 0) that ghost_pass gives a node with no fluid.
+  // order, for ghost_pass. Inactive ghosts hold the dry-wall state (p = 0, ρ = ρ0, u = 0) that
+  // ghost_pass gives a node with no fluid.
+  // Halo copies of ghosts are selected and interpolated here too, not refreshed from their owner:
+  // the halo (halo_width) holds every fluid particle within support + skin of the node of any
+  // ghost that owned fluid can reach, so such a ghost gets the same neighbours in the same order,
+  // hence the same bits, as on its owner. A halo ghost that only halo fluid reaches may have an
+  // incomplete node neighbourhood, but no owned particle pairs with it.
   const double rv = verlet_radius();
   const double rv2 = rv * rv;
   const double s2 = kernel_.support * kernel_.support;
@@ -343,7 +350,7 @@ void Solver<D>::select_active_ghosts() {
       return r2 < r2max && fn(j);
     });
   };
-  for (const std::uint32_t g : ghost_idx_) {
+  auto select = [&](std::uint32_t g) {
     double xg[D];
     for (int a = 0; a < D; ++a) xg[a] = x_[a][g];
     bool active = false;
@@ -358,7 +365,7 @@ void Solver<D>::select_active_ghosts() {
       rho_[g] = p_.rho0;
       mass_[g] = p_.rho0 * p_.volume;
       for (int a = 0; a < D; ++a) u_[a][g] = 0.0;  // grad_ is zero after the sort
-      continue;
+      return;
     }
     const GhostNode<D>& gn = ghosts_[static_cast<std::size_t>(ghost_ref_[g])];
     ghost_active_.push_back(g);
@@ -367,7 +374,9 @@ void Solver<D>::select_active_ghosts() {
       return false;
     });
     gnode_off_.push_back(static_cast<std::uint32_t>(gnode_j_.size()));
-  }
+  };
+  for (const std::uint32_t g : ghost_idx_) select(g);
+  for (const std::uint32_t g : halo_ghost_idx_) select(g);
 }
 
 template <int D>
@@ -655,8 +664,7 @@ void Solver<D>::force_pass() {
 
 template <int D>
 void Solver<D>::compute_rates(bool with_shifting) {
-  ghost_pass();
-  refresh(group_ghost);
+  ghost_pass();  // owned and halo ghosts: no refresh (see select_active_ghosts)
   density_gradient_pass();
   refresh(group_gradient);
   const bool delta = p_.delta > 0;
@@ -876,13 +884,6 @@ void Solver<D>::pack(int group, std::size_t i, double* out) const {
       out[k++] = pres_[i];
       out[k++] = mass_[i];
       break;
-    case group_ghost:
-      for (int a = 0; a < D; ++a) out[k++] = u_[a][i];
-      for (int a = 0; a < D; ++a) out[k++] = grad_[a][i];
-      out[k++] = rho_[i];
-      out[k++] = pres_[i];
-      out[k++] = mass_[i];
-      break;
     case group_gradient:
       for (int a = 0; a < D; ++a) out[k++] = grad_[a][i];
       out[k++] = lambda_[i];
@@ -904,13 +905,6 @@ void Solver<D>::unpack(int group, std::size_t i, const double* in) {
     case group_state:
       for (int a = 0; a < D; ++a) x_[a][i] = in[k++];
       for (int a = 0; a < D; ++a) u_[a][i] = in[k++];
-      rho_[i] = in[k++];
-      pres_[i] = in[k++];
-      mass_[i] = in[k++];
-      break;
-    case group_ghost:
-      for (int a = 0; a < D; ++a) u_[a][i] = in[k++];
-      for (int a = 0; a < D; ++a) grad_[a][i] = in[k++];
       rho_[i] = in[k++];
       pres_[i] = in[k++];
       mass_[i] = in[k++];
@@ -961,17 +955,24 @@ void Solver<D>::rebuild(const std::vector<std::uint32_t>& keep, const std::vecto
 
 template <int D>
 double Solver<D>::halo_width() const {
-  // A ghost at depth d has its node at 2d from it: with the subdomain edge inside the wall the
-  // node lies up to 2 (layers - 1/2) dx outside the box, and its MLS needs fluid within the
-  // support (plus the skin the fluid may move within a step). That also covers the Verlet radius.
-  return 2.0 * (wall_layers_ - 0.5) * p_.dx + verlet_radius();
+  // Per axis, with rv the Verlet radius (the support plus the skin the fluid may move within a
+  // step), for the interpolation of the ghosts, whose MLS needs the fluid within rv of the node:
+  // - an owned ghost: with the subdomain edge inside the wall, its node lies up to
+  //   2 (layers - 1/2) dx outside the box (a ghost at depth d has its node at 2d from it);
+  // - a halo ghost that owned fluid can reach (every rank interpolates those itself): it lies
+  //   within rv of the box, and its node no further out (a node is mirrored towards the fluid,
+  //   never away from a box that holds fluid), so the node's fluid lies within 2 rv.
+  // Either covers the Verlet radius that pairs need.
+  const double rv = verlet_radius();
+  return std::max(2.0 * (wall_layers_ - 0.5) * p_.dx + rv, 2.0 * rv);
 }
 
 template <int D>
 double Solver<D>::halo_width_of(const double* rec) const {
   // Every particle a neighbour's fluid can pair with lies within the Verlet radius of its box.
-  // The wider halo serves only the MLS of the neighbour's ghosts, whose nodes lie within
-  // (layers - 1/2) dx of a wall: only fluid within that plus the Verlet radius of a wall needs it.
+  // The wider halo serves only the MLS of the neighbour's ghosts (its own and its halo copies),
+  // whose nodes lie within (layers - 1/2) dx of a wall: only fluid within that plus the Verlet
+  // radius of a wall needs it.
   const double rv = verlet_radius();
   const bool ghost = rec[group_size(group_state) + 1] >= 0;
   if (ghost) return rv;
@@ -995,7 +996,6 @@ void Solver<D>::reshuffle() {
   comm_->redistribute(*this);
   sort_particles();
   ghost_pass();
-  refresh(group_ghost);
 }
 
 template class Solver<2>;

@@ -79,9 +79,10 @@ template <int D>
 class Solver {
  public:
   // Field groups the halo refresh moves (see pack/unpack).
-  enum Group : int { group_state = 0, group_ghost = 1, group_gradient = 2, group_record = 3 };
+  // No ghost group: every rank interpolates its halo ghosts itself (see select_active_ghosts).
+  enum Group : int { group_state = 0, group_gradient = 1, group_record = 2 };
   static constexpr int group_size(int g) {
-    return g == group_state ? 2 * D + 3 : g == group_ghost ? 2 * D + 3 : g == group_gradient ? D + 1 : 2 * D + 6;
+    return g == group_state ? 2 * D + 3 : g == group_gradient ? D + 1 : 2 * D + 6;
   }
   void pack(int group, std::size_t i, double* out) const;
   void unpack(int group, std::size_t i, const double* in);
@@ -95,8 +96,8 @@ class Solver {
   void attach(Communicator<D>* comm);
   // After the subdomain boundaries moved: migrate, rebuild halos and the ghost values now.
   void reshuffle();
-  // Halo width the comm layer must provide: the Verlet radius, and for a ghost the distance to
-  // its interpolation node plus the kernel support.
+  // The widest halo the comm layer must provide: for fluid near a wall, what the nodes of the
+  // ghosts (owned and halo copies) need for their interpolation (see halo_width_of).
   double halo_width() const;
   // The halo width one particle needs, from its record (group_record): the Verlet radius, or
   // halo_width() for fluid near a wall (whose neighbours' ghost nodes may need it).
@@ -229,7 +230,7 @@ class Solver {
   std::vector<double> nbr_r_;  // a neighbour is a free-surface particle
 
   std::vector<GhostNode<D>> ghosts_;  // by ghost gid
-  std::vector<std::uint32_t> fluid_idx_, ghost_idx_;
+  std::vector<std::uint32_t> fluid_idx_, ghost_idx_, halo_ghost_idx_;  // owned fluid, owned ghosts, halo ghosts
 
   std::size_t n_fluid_ = 0, n_ghost_ = 0, lost_ = 0;
   double t_ = 0;
