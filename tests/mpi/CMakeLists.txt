@@ -85,3 +85,10 @@ set_property(TEST mpi_fault_lost_migrant_np2 APPEND PROPERTY ENVIRONMENT SPH_TES
 add_test(NAME mpi_one_rank_fails_np2
          COMMAND bash -c "out=$(mktemp -d); ! timeout 120 ${SPH_MPIRUN_STR} -np 2 $<TARGET_FILE:sph-engine> run ${SPH_CASES}/dam_break_2d.json --out $out --quiet --set particle_spacing=0.04 --set time.end=0.2 --set decomposition.grid=[2,1] --set decomposition.bounds.x=[1.0] 2>$out/err; rc=$?; cat $out/err; grep -q 'jumped' $out/err")
 set_tests_properties(mpi_one_rank_fails_np2 PROPERTIES LABELS mpi TIMEOUT 150 ENVIRONMENT "SPH_TEST_FAULT=jump")
+
+# summary.json's per-rank communication breakdown adds up to the rank's communication time, and
+# each refresh that the step makes shows up in it.
+string(REPLACE ";" " " SPH_SETS_2d_STR "${SPH_SETS_2d}")
+add_test(NAME mpi_summary_comm_phases_np2
+         COMMAND bash -c "out=$(mktemp -d) && ${SPH_MPIRUN_STR} -np 2 $<TARGET_FILE:sph-engine> run ${SPH_CASES}/dam_break_2d.json --out $out --quiet ${SPH_SETS_2d_STR} --set time.end=0.1 --set decomposition.grid=[2,1] --set decomposition.bounds.x=[1.0] && python3 ${CMAKE_CURRENT_SOURCE_DIR}/comm_phases.py $out/summary.json 2")
+set_tests_properties(mpi_summary_comm_phases_np2 PROPERTIES LABELS mpi TIMEOUT 150)
