@@ -53,10 +53,10 @@ Exchange<D>::Exchange(MPI_Comm comm, Decomposition<D> decomposition, double halo
 }
 
 template <int D>
-std::vector<std::vector<double>> Exchange<D>::exchange(const std::vector<std::vector<double>>& buf, int tag) {
+std::vector<std::vector<double>> Exchange<D>::exchange(const std::vector<std::vector<double>>& buf, int tag, int phase) {
   // One round of messages: every send is posted, then each neighbour's message is probed for
   // its size and received (the sizes need no round of their own).
-  CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[tag == 100 ? phase_migrate : phase_halo]};
+  CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[phase]};
   const std::size_t nn = nbrs_.size();
   std::vector<MPI_Request> req(nn);
   for (std::size_t k = 0; k < nn; ++k)
@@ -120,7 +120,7 @@ void Exchange<D>::redistribute(Solver<D>& s) {
     out[k].resize(at + rs);
     s.pack(Solver<D>::group_record, i, &out[k][at]);
   }
-  const auto arrived = exchange(out, 100);
+  const auto arrived = exchange(out, 100, phase_migrate);
   std::vector<double> arrivals;
   for (const auto& v : arrived) arrivals.insert(arrivals.end(), v.begin(), v.end());
 
@@ -150,7 +150,7 @@ void Exchange<D>::redistribute(Solver<D>& s) {
       halo_out[k].insert(halo_out[k].end(), rec, rec + rs);
     }
   }
-  const auto halo_in = exchange(halo_out, 200);
+  const auto halo_in = exchange(halo_out, 200, phase_halo);
   std::vector<double> halo;
   recv_.assign(nn, {});
   std::uint32_t next = static_cast<std::uint32_t>(n_owned);

@@ -58,8 +58,9 @@ class Exchange final : public Communicator<D> {
   const std::array<double, n_phases>& phase_seconds() const { return phase_seconds_; }
 
  private:
-  // Sends buf[k] to nbrs_[k] and returns what each neighbour sent (any sizes).
-  std::vector<std::vector<double>> exchange(const std::vector<std::vector<double>>& buf, int tag);
+  // Sends buf[k] to nbrs_[k] and returns what each neighbour sent (any sizes); its time counts
+  // towards `phase`.
+  std::vector<std::vector<double>> exchange(const std::vector<std::vector<double>>& buf, int tag, int phase);
   static int refresh_phase(int group) {
     return group == Solver<D>::group_state ? phase_state : phase_gradient;
   }
