@@ -146,7 +146,8 @@ void Exchange<D>::redistribute(Solver<D>& s) {
       bool in = true;
       for (int a = 0; a < D; ++a) in = in && rec[a] >= b.lo[a] - w && rec[a] < b.hi[a] + w;
       if (!in) continue;
-      send_[k].push_back(static_cast<std::uint32_t>(p));
+      // Refreshes move fluid only: every rank interpolates its halo ghosts itself.
+      if (!Solver<D>::record_is_ghost(rec)) send_[k].push_back(static_cast<std::uint32_t>(p));
       halo_out[k].insert(halo_out[k].end(), rec, rec + rs);
     }
   }
@@ -154,9 +155,12 @@ void Exchange<D>::redistribute(Solver<D>& s) {
   std::vector<double> halo;
   recv_.assign(nn, {});
   std::uint32_t next = static_cast<std::uint32_t>(n_owned);
+  halo_count_ = 0;
   for (std::size_t k = 0; k < nn; ++k) {
     const std::size_t count = halo_in[k].size() / rs;
-    for (std::size_t c = 0; c < count; ++c) recv_[k].push_back(next++);
+    for (std::size_t c = 0; c < count; ++c, ++next)
+      if (!Solver<D>::record_is_ghost(&halo_in[k][c * rs])) recv_[k].push_back(next);
+    halo_count_ += count;
     halo.insert(halo.end(), halo_in[k].begin(), halo_in[k].end());
   }
   s.rebuild(keep, arrivals, halo);
@@ -218,13 +222,6 @@ template <int D>
 void Exchange<D>::max(double* v, int n) {
   CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[phase_reduce]};
   MPI_Allreduce(MPI_IN_PLACE, v, n, MPI_DOUBLE, MPI_MAX, comm_);
-}
-
-template <int D>
-std::size_t Exchange<D>::halo_count() const {
-  std::size_t n = 0;
-  for (const auto& l : recv_) n += l.size();
-  return n;
 }
 
 template class Exchange<2>;

@@ -44,7 +44,7 @@ class Exchange final : public Communicator<D> {
   int rank() const { return rank_; }
   const Decomposition<D>& decomposition() const { return dec_; }
   const std::vector<int>& neighbours() const { return nbrs_; }
-  std::size_t halo_count() const;
+  std::size_t halo_count() const { return halo_count_; }  // halo copies, fluid and ghost
   double comm_seconds() const { return comm_seconds_; }
   // Thread CPU time spent inside the communication layer (an MPI wait may spin on the CPU).
   double comm_cpu_seconds() const { return comm_cpu_seconds_; }
@@ -72,9 +72,11 @@ class Exchange final : public Communicator<D> {
   double thin_ = 0;   // SPH_TEST_FAULT=thin_halo: every halo this much too thin
   double narrow_ = 0;  // SPH_TEST_FAULT=narrow_wall_halo: no halo wider than this (the Verlet radius)
   std::vector<int> nbrs_;
-  // Halo plan, in the solver's current storage order: send_[k] lists local particles copied to
-  // nbrs_[k]; recv_[k] lists where the copies from nbrs_[k] live, in the order they were sent.
+  // Refresh plan, in the solver's current storage order: send_[k] lists the local fluid copied to
+  // nbrs_[k]; recv_[k] lists where the fluid copies from nbrs_[k] live, in the order they were
+  // sent. Ghost copies are in the halo but never refreshed.
   std::vector<std::vector<std::uint32_t>> send_, recv_;
+  std::size_t halo_count_ = 0;
   // The refresh in flight: its group, buffers and requests. Its sizes are known from the halo
   // plan, so a refresh is one round of messages.
   int pending_group_ = -1;

@@ -974,8 +974,7 @@ double Solver<D>::halo_width_of(const double* rec) const {
   // whose nodes lie within (layers - 1/2) dx of a wall: only fluid within that plus the Verlet
   // radius of a wall needs it.
   const double rv = verlet_radius();
-  const bool ghost = rec[group_size(group_state) + 1] >= 0;
-  if (ghost) return rv;
+  if (record_is_ghost(rec)) return rv;
   const double reach = (wall_layers_ - 0.5) * p_.dx + rv;
   for (int a = 0; a < D; ++a) {
     if (rec[a] - tank_.min[a] < reach) return halo_width();

@@ -84,6 +84,8 @@ class Solver {
   static constexpr int group_size(int g) {
     return g == group_state ? 2 * D + 3 : g == group_gradient ? D + 1 : 2 * D + 6;
   }
+  // Whether a record (group_record) is a ghost's.
+  static bool record_is_ghost(const double* record) { return record[group_size(group_state) + 1] >= 0; }
   void pack(int group, std::size_t i, double* out) const;
   void unpack(int group, std::size_t i, const double* in);
   // Replace the storage by: the owned particles listed in `keep` (old indices), then the owned

@@ -74,9 +74,10 @@ sph_identity_test(mpi_fault_missing_corner_neighbour 2d 4 differ --set decomposi
 set_property(TEST mpi_fault_missing_corner_neighbour_np4 APPEND PROPERTY ENVIRONMENT SPH_TEST_FAULT=no_corner)
 sph_identity_test(mpi_fault_thin_halo 2d 2 differ --set decomposition.grid=[1,2] --set decomposition.bounds.y=[-0.05])
 set_property(TEST mpi_fault_thin_halo_np2 APPEND PROPERTY ENVIRONMENT SPH_TEST_FAULT=thin_halo)
-# The halo is the Verlet radius except near walls, where a neighbour's ghost nodes need more:
-# without that strip, a boundary inside the floor wall breaks the invariant.
-sph_identity_test(mpi_fault_narrow_wall_halo 2d 2 differ --set decomposition.grid=[1,2] --set decomposition.bounds.y=[-0.05])
+# The halo is the Verlet radius except near walls, where the nodes of the halo ghosts that a
+# rank interpolates itself need more: without that strip, a boundary through the column (across
+# the floor) breaks the invariant.
+sph_identity_test(mpi_fault_narrow_wall_halo 2d 2 differ --set decomposition.grid=[2,1] --set decomposition.bounds.x=[1.0])
 set_property(TEST mpi_fault_narrow_wall_halo_np2 APPEND PROPERTY ENVIRONMENT SPH_TEST_FAULT=narrow_wall_halo)
 sph_identity_test(mpi_fault_lost_migrant 2d 2 differ --set decomposition.grid=[2,1] --set decomposition.bounds.x=[1.0])
 set_property(TEST mpi_fault_lost_migrant_np2 APPEND PROPERTY ENVIRONMENT SPH_TEST_FAULT=lose_migrant)
