@@ -519,10 +519,20 @@ async function cancel() {
   // The summary while it runs: the telemetry's totals for both ranks, an ETA and steps per second.
   const summary = page.locator('[data-testid="summary"][data-state="running"][data-ranks="2"]');
   await summary.waitFor();
-  const text = await summary.textContent();
+  // The summary drawn from a record read before the run's first telemetry has no ETA yet; a
+  // later refresh (every 2 s) draws one.
+  const withEta = page.locator('[data-testid="summary"][data-state="running"][data-ranks="2"]', { hasNotText: 'ETA–' });
+  try {
+    await withEta.waitFor({ timeout: 20000 });
+  } catch (e) {
+    const rec = await svc.api(`/cases/${id}`);
+    const seen = await summary.textContent().catch(() => '(none)');
+    const banner = await page.locator('#banner').textContent().catch(() => '(none)');
+    throw new Error(`no ETA in 20 s: summary "${seen}", banner "${banner}", record ${JSON.stringify(rec.body)}`);
+  }
+  const text = await withEta.textContent();
   assert.match(text, /so far/);
   assert.match(text, /steps per second\d/);
-  assert.doesNotMatch(text, /ETA–/);
   await page.screenshot({ path: join(outDir, 'screenshot-summary.png'), fullPage: true });
   const button = page.getByTestId('cancel');
   await button.waitFor();

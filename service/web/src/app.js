@@ -790,7 +790,11 @@ function caseView(id) {
     const lbEff = sph.length > 1 && Math.max(...sph) > 0 ? sph.reduce((a, b) => a + b, 0) / sph.length / Math.max(...sph) : null;
     const stepsDone = record.last_step ?? sm.steps;
     const sps = wall > 0 && stepsDone ? stepsDone / wall : null;
-    const eta = ACTIVE.has(record.state) && record.progress > 0 && wall > 0 ? wall * (1 - record.progress) / record.progress : null;
+    // The ETA from the freshest progress: /summary is read after the record, so its sim_time
+    // can be past the record's (a record read before the first telemetry row says 0).
+    const progress = Math.max(record.progress || 0,
+      record.time_end > 0 && sm.sim_time > 0 ? Math.min(1, sm.sim_time / record.time_end) : 0);
+    const eta = ACTIVE.has(record.state) && progress > 0 && wall > 0 ? wall * (1 - progress) / progress : null;
     const position = queued ? queued.items.filter((c) => c.state === 'queued' && c.id <= id).length : null;
     const time = (x) => (x ? new Date(x).toLocaleString() : '–');
     const rows = [
