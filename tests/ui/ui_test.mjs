@@ -631,7 +631,53 @@ async function snapshot100k() {
   }
   mkdirSync(outDir, { recursive: true });
   await page.getByTestId('snapshot-viewer').screenshot({ path: join(outDir, 'screenshot-snapshot-100k.png') });
+  await zoomPan(page, v.n);
   assert.deepEqual(problems, []);
+}
+
+// The viewer's zoom and pan: the wheel zooms about the cursor (the world point under it stays),
+// a drag pans by the pointer's travel, + and 0 on the focused canvas zoom and reset, and so does
+// the reset button; zoomed in, the points off the drawing are not drawn.
+async function zoomPan(page, n) {
+  const viewer = page.getByTestId('snapshot-viewer');
+  const canvas = viewer.locator('canvas');
+  const state = async () => ({ zoom: Number(await viewer.getAttribute('data-zoom')),
+    drawn: Number(await viewer.getAttribute('data-drawn')), map: JSON.parse(await viewer.getAttribute('data-map')) });
+  const world = (m, [mx, my]) => [m.x0 + (mx - 10) / m.scale, m.y0 + (m.height - 10 - my) / m.scale];
+  const near = (a, b, what) => assert.ok(Math.abs(a - b) <= 1e-9 * Math.max(1, Math.abs(a)), `${what}: ${a} against ${b}`);
+  const base = await state();
+  assert.equal(base.zoom, 1);
+  assert.equal(base.drawn, n);
+  const box = await canvas.boundingBox();
+  // Whole page pixels: a wheel event's clientX/clientY are whole numbers.
+  const at = [Math.round(box.x + box.width * 0.3), Math.round(box.y + box.height * 0.6)];
+  const cursor = [at[0] - box.x, at[1] - box.y];
+  await page.mouse.move(...at);
+  await page.mouse.wheel(0, -500);
+  await page.waitForFunction(() => Number(document.querySelector('[data-testid="snapshot-viewer"]').dataset.zoom) > 1);
+  const zoomed = await state();
+  log(`wheel: zoom ×${zoomed.zoom.toFixed(2)}, ${zoomed.drawn} of ${n} points on the drawing`);
+  assert.ok(zoomed.map.scale > base.map.scale * 1.5, JSON.stringify(zoomed));
+  assert.ok(zoomed.drawn < n, `zoomed in, ${zoomed.drawn} of ${n} points drawn`);
+  await viewer.screenshot({ path: join(outDir, 'screenshot-snapshot-zoom.png') });
+  const [a, b] = [world(base.map, cursor), world(zoomed.map, cursor)];
+  near(b[0], a[0], 'x under the cursor'); near(b[1], a[1], 'y under the cursor');
+  // A drag of (−120, +60) px moves the view's origin by (+120, +60) px in world units.
+  await page.mouse.down();
+  await page.mouse.move(at[0] - 120, at[1] + 60, { steps: 4 });
+  await page.mouse.up();
+  const panned = await state();
+  near(panned.map.x0, zoomed.map.x0 + 120 / zoomed.map.scale, 'x origin after the drag');
+  near(panned.map.y0, zoomed.map.y0 + 60 / zoomed.map.scale, 'y origin after the drag');
+  await canvas.focus();
+  await page.keyboard.press('0');
+  const reset = await state();
+  assert.equal(reset.zoom, 1);
+  assert.deepEqual(reset.map, base.map);
+  await page.keyboard.press('+');
+  assert.equal((await state()).zoom, 1.5);
+  await page.getByTestId('snapshot-reset').click();
+  assert.deepEqual((await state()).map, base.map);
 }
 
 async function waitState(svc, id, pred, what, ms = 60000) {

@@ -902,18 +902,24 @@ function viridisAt(u) {
 const RANK_COLOURS = ['#0072b2', '#e69f00', '#009e73', '#cc79a7', '#56b4e9', '#d55e00', '#f0e442', '#999999'];
 
 function snapshotViewer(id, doc) {
-  const canvas = h('canvas', { width: 800, height: 400, 'aria-label': 'particles of the chosen snapshot' });
+  const canvas = h('canvas', { width: 800, height: 400, tabindex: 0,
+    'aria-label': 'particles of the chosen snapshot: the wheel or + and − zoom, a drag or the arrow keys pan, 0 or a double click resets' });
   const pick = h('select', { 'data-testid': 'snapshot-select', 'aria-label': 'snapshot' });
   const colour = h('select', { 'data-testid': 'snapshot-colour', 'aria-label': 'colour by' },
     h('option', { value: 'pressure', text: 'pressure (Pa)' }), h('option', { value: 'speed', text: 'speed (m/s)' }),
     h('option', { value: 'rank', text: 'owning rank' }));
   const prev = h('button', { type: 'button', text: '◀ previous', 'aria-label': 'previous snapshot' });
   const next = h('button', { type: 'button', text: 'next ▶', 'aria-label': 'next snapshot' });
+  const resetView = h('button', { type: 'button', text: 'reset view', 'data-testid': 'snapshot-reset', 'aria-label': 'reset the zoom and pan' });
   const note = h('p', { class: 'muted' });
-  const box = h('div', { 'data-testid': 'snapshot-viewer', 'data-points': 0, class: 'viewer' }, canvas);
+  const box = h('div', { 'data-testid': 'snapshot-viewer', 'data-points': 0, 'data-zoom': 1, class: 'viewer' }, canvas);
   const section = h('section', { hidden: true }, h('div', { class: 'toolbar' }, h('h2', { text: 'Particles' }),
-    prev, pick, next, h('label', {}, 'colour ', colour)), box, note);
+    prev, pick, next, h('label', {}, 'colour ', colour), resetView), box, note);
   let names = [], view = null, layout = null, loading = null;
+  // Zoom and pan: `zoom` (1 = the whole tank) times the fitted scale, and the world point at the
+  // drawing's lower-left corner (null = the fitted one). Kept across snapshots, so stepping
+  // through them stays on the same region.
+  let zoom = 1, origin = null, fit = null;
   const load = async () => {
     const name = pick.value;
     if (!name) return;
@@ -937,8 +943,12 @@ function snapshotViewer(id, doc) {
     if (tank) { x0 = Math.min(x0, tank.min[0]); x1 = Math.max(x1, tank.max[0]); y0 = Math.min(y0, tank.min[1]); y1 = Math.max(y1, tank.max[1]); }
     if (!(x1 > x0)) { x0 = 0; x1 = 1; } if (!(y1 > y0)) { y0 = 0; y1 = 1; }
     const W = Math.max(200, box.clientWidth || 800);
-    const scale = Math.min((W - 20) / (x1 - x0), 560 / (y1 - y0));
-    const Hc = Math.ceil((y1 - y0) * scale) + 20;
+    const fitted = Math.min((W - 20) / (x1 - x0), 560 / (y1 - y0));
+    const Hc = Math.ceil((y1 - y0) * fitted) + 20;
+    fit = { x0, y0, scale: fitted, height: Hc };
+    const scale = fitted * zoom;
+    if (!origin || zoom === 1) origin = [x0, y0];
+    [x0, y0] = origin;
     const dpr = window.devicePixelRatio || 1;
     canvas.width = Math.round(W * dpr); canvas.height = Math.round(Hc * dpr);
     canvas.style.width = `${W}px`; canvas.style.height = `${Hc}px`;
@@ -951,11 +961,17 @@ function snapshotViewer(id, doc) {
     const values = by === 'pressure' ? view.pressure : view.speed;
     let lo = Infinity, hi = -Infinity;
     if (by !== 'rank') for (let i = 0; i < n; ++i) { const v = values[i]; if (v !== null) { if (v < lo) lo = v; if (v > hi) hi = v; } }
-    const r = Math.max(1, Math.min(4, 0.45 * (d?.particle_spacing ?? 0.01) * Math.sqrt(view.stride) * scale));
+    const r = Math.max(1, Math.min(4 * Math.sqrt(zoom), 0.45 * (d?.particle_spacing ?? 0.01) * Math.sqrt(view.stride) * scale));
+    // Points off the drawing are skipped (zoomed in, most are).
+    const vx1 = x0 + (W - 10) / scale + r / scale, vy1 = y0 + (Hc - 10) / scale + r / scale;
+    const vx0 = x0 - 10 / scale - r / scale, vy0 = y0 - 10 / scale - r / scale;
     // Points by colour bucket: 64 fill styles, one path each, so 100,000 points are 64 fills.
     const buckets = new Map();
+    let drawn = 0;
     for (let i = 0; i < n; ++i) {
       const x = view.position[i * D], y = view.position[i * D + 1];
+      if (x < vx0 || x > vx1 || y < vy0 || y > vy1) continue;
+      ++drawn;
       let key;
       if (by === 'rank') {
         const k = boxes.findIndex((b) => x >= b.bounds.min[0] && x <= b.bounds.max[0] && y >= b.bounds.min[1] && y <= b.bounds.max[1]);
@@ -997,16 +1013,59 @@ function snapshotViewer(id, doc) {
     box.dataset.solids = String(solids.length);
     // The drawing's mapping (CSS pixels), for tests: x_px = 10 + (x - x0) scale, y_px = height - 10 - (y - y0) scale.
     box.dataset.map = JSON.stringify({ x0, y0, scale, height: Hc });
+    box.dataset.zoom = String(zoom);
+    canvas.style.touchAction = zoom > 1 ? 'none' : 'auto';  // a drag pans once zoomed, else scrolls the page
     const ms = performance.now() - t0;
     box.dataset.points = String(n);
+    box.dataset.drawn = String(drawn);
     box.dataset.snapshot = view.name;
     box.dataset.colour = by;
     box.dataset.drawMs = ms.toFixed(1);
     note.textContent = `${view.name}: t = ${fmt(view.time, 4)} s, step ${view.step}; ${n} of ${view.n_total} particles drawn` +
       (view.stride > 1 ? ` (every ${view.stride}th by id)` : '') +
       (by === 'rank' ? '; colour: the subdomain holding the particle at that step' : `; viridis from ${fmt(lo)} to ${fmt(hi)} ${by === 'pressure' ? 'Pa' : 'm/s'}`) +
-      (D === 3 ? '; x–y projection' : '') + `; drawn in ${ms.toFixed(0)} ms.`;
+      (D === 3 ? '; x–y projection' : '') + (zoom > 1 ? `; zoom ×${fmt(zoom, 3)}` : '') + `; drawn in ${ms.toFixed(0)} ms.`;
   }
+  // Zoom by `k` about the canvas point (mx, my) in CSS pixels, which stays where it is.
+  function zoomAt(k, mx, my) {
+    if (!view || !fit) return;
+    const s = fit.scale * zoom, wx = origin[0] + (mx - 10) / s, wy = origin[1] + (fit.height - 10 - my) / s;
+    zoom = Math.min(500, Math.max(1, zoom * k));
+    const s2 = fit.scale * zoom;
+    origin = zoom === 1 ? null : [wx - (mx - 10) / s2, wy - (fit.height - 10 - my) / s2];
+    draw();
+  }
+  function panBy(dx, dy) {
+    if (!view || !fit || zoom === 1) return;
+    const s = fit.scale * zoom;
+    origin = [origin[0] - dx / s, origin[1] + dy / s];
+    draw();
+  }
+  const at = (e) => { const b = canvas.getBoundingClientRect(); return [e.clientX - b.left, e.clientY - b.top]; };
+  canvas.addEventListener('wheel', (e) => { e.preventDefault(); zoomAt(Math.exp(-e.deltaY * 0.002), ...at(e)); }, { passive: false });
+  let drag = null;
+  canvas.addEventListener('pointerdown', (e) => { drag = at(e); canvas.setPointerCapture(e.pointerId); });
+  canvas.addEventListener('pointermove', (e) => {
+    if (!drag) return;
+    const p = at(e);
+    panBy(p[0] - drag[0], p[1] - drag[1]);
+    drag = p;
+  });
+  const endDrag = () => { drag = null; };
+  canvas.addEventListener('pointerup', endDrag);
+  canvas.addEventListener('pointercancel', endDrag);
+  const reset = () => { zoom = 1; origin = null; draw(); };
+  canvas.addEventListener('dblclick', reset);
+  resetView.addEventListener('click', reset);
+  canvas.addEventListener('keydown', (e) => {
+    const W = canvas.clientWidth, Hc = canvas.clientHeight, keys = {
+      '+': () => zoomAt(1.5, W / 2, Hc / 2), '=': () => zoomAt(1.5, W / 2, Hc / 2),
+      '-': () => zoomAt(1 / 1.5, W / 2, Hc / 2), '0': reset,
+      ArrowLeft: () => panBy(W / 8, 0), ArrowRight: () => panBy(-W / 8, 0),
+      ArrowUp: () => panBy(0, Hc / 8), ArrowDown: () => panBy(0, -Hc / 8),
+    };
+    if (keys[e.key]) { e.preventDefault(); keys[e.key](); }
+  });
   const step = (k) => {
     const i = names.indexOf(pick.value) + k;
     if (i >= 0 && i < names.length) { pick.value = names[i]; load().catch((e) => say(e.message)); }
