@@ -642,12 +642,13 @@ async function zoomPan(page, n) {
   const viewer = page.getByTestId('snapshot-viewer');
   const canvas = viewer.locator('canvas');
   const state = async () => ({ zoom: Number(await viewer.getAttribute('data-zoom')),
-    drawn: Number(await viewer.getAttribute('data-drawn')), map: JSON.parse(await viewer.getAttribute('data-map')) });
+    drawn: Number(await viewer.getAttribute('data-points')), loaded: Number(await viewer.getAttribute('data-loaded')), map: JSON.parse(await viewer.getAttribute('data-map')) });
   const world = (m, [mx, my]) => [m.x0 + (mx - 10) / m.scale, m.y0 + (m.height - 10 - my) / m.scale];
   const near = (a, b, what) => assert.ok(Math.abs(a - b) <= 1e-9 * Math.max(1, Math.abs(a)), `${what}: ${a} against ${b}`);
   const base = await state();
   assert.equal(base.zoom, 1);
   assert.equal(base.drawn, n);
+  assert.equal(base.loaded, n);
   const box = await canvas.boundingBox();
   // Whole page pixels: a wheel event's clientX/clientY are whole numbers.
   const at = [Math.round(box.x + box.width * 0.3), Math.round(box.y + box.height * 0.6)];
@@ -658,7 +659,7 @@ async function zoomPan(page, n) {
   const zoomed = await state();
   log(`wheel: zoom ×${zoomed.zoom.toFixed(2)}, ${zoomed.drawn} of ${n} points on the drawing`);
   assert.ok(zoomed.map.scale > base.map.scale * 1.5, JSON.stringify(zoomed));
-  assert.ok(zoomed.drawn < n, `zoomed in, ${zoomed.drawn} of ${n} points drawn`);
+  assert.ok(zoomed.drawn < n && zoomed.loaded === n, `zoomed in, ${zoomed.drawn} of ${zoomed.loaded} points drawn`);
   await viewer.screenshot({ path: join(outDir, 'screenshot-snapshot-zoom.png') });
   const [a, b] = [world(base.map, cursor), world(zoomed.map, cursor)];
   near(b[0], a[0], 'x under the cursor'); near(b[1], a[1], 'y under the cursor');

@@ -1016,12 +1016,13 @@ function snapshotViewer(id, doc) {
     box.dataset.zoom = String(zoom);
     canvas.style.touchAction = zoom > 1 ? 'none' : 'auto';  // a drag pans once zoomed, else scrolls the page
     const ms = performance.now() - t0;
-    box.dataset.points = String(n);
-    box.dataset.drawn = String(drawn);
+    // data-points: the points drawn (the contract), all of the view's unless zoomed in.
+    box.dataset.points = String(drawn);
+    box.dataset.loaded = String(n);
     box.dataset.snapshot = view.name;
     box.dataset.colour = by;
     box.dataset.drawMs = ms.toFixed(1);
-    note.textContent = `${view.name}: t = ${fmt(view.time, 4)} s, step ${view.step}; ${n} of ${view.n_total} particles drawn` +
+    note.textContent = `${view.name}: t = ${fmt(view.time, 4)} s, step ${view.step}; ${drawn} of ${view.n_total} particles drawn` +
       (view.stride > 1 ? ` (every ${view.stride}th by id)` : '') +
       (by === 'rank' ? '; colour: the subdomain holding the particle at that step' : `; viridis from ${fmt(lo)} to ${fmt(hi)} ${by === 'pressure' ? 'Pa' : 'm/s'}`) +
       (D === 3 ? '; x–y projection' : '') + (zoom > 1 ? `; zoom ×${fmt(zoom, 3)}` : '') + `; drawn in ${ms.toFixed(0)} ms.`;
