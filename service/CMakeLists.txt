@@ -12,6 +12,7 @@ add_library(sph_service STATIC
   api.cpp
   archive.cpp
   client.cpp
+  case_service.cpp
   config.cpp
   http_server.cpp
   ingest.cpp
@@ -23,6 +24,9 @@ add_library(sph_service STATIC
   snapshot_view.cpp
   sqlite.cpp
   store.cpp
+  store_cases.cpp
+  store_ingest.cpp
+  store_queries.cpp
   util.cpp)
 add_library(sph::service ALIAS sph_service)
 target_include_directories(sph_service PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})

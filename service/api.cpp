@@ -20,6 +20,7 @@
 
 #include "accuracy.hpp"
 #include "archive.hpp"
+#include "case_service.hpp"
 #include "http_server.hpp"
 #include "io/case.hpp"
 #include "sha256.hpp"
@@ -68,26 +69,6 @@ bool is_json_media_type(const std::string& content_type) {
                  [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
   return t == "application/json" ||
          (t.rfind("application/", 0) == 0 && t.size() > 17 && t.compare(t.size() - 5, 5, "+json") == 0);
-}
-
-// A dotted override key: NAME(.PART)* with NAME = [A-Za-z_][A-Za-z0-9_]*, PART = [A-Za-z0-9_]+.
-// (A hand check: std::regex_match recurses once per character.)
-bool is_dotted_key(const std::string& key) {
-  if (key.empty() || key.size() > 256) return false;
-  auto word = [](unsigned char c) { return std::isalnum(c) || c == '_'; };
-  if (!(std::isalpha(static_cast<unsigned char>(key[0])) || key[0] == '_')) return false;
-  bool after_dot = false;
-  for (unsigned char c : key) {
-    if (c == '.') {
-      if (after_dot) return false;
-      after_dot = true;
-    } else if (word(c)) {
-      after_dot = false;
-    } else {
-      return false;
-    }
-  }
-  return !after_dot;
 }
 
 std::optional<std::int64_t> parse_i64(const std::string& s) {
@@ -173,8 +154,6 @@ json opt(const std::optional<T>& v) {
   return v ? json(*v) : json(nullptr);
 }
 
-std::string case_path(std::int64_t id) { return "/api/v1/cases/" + std::to_string(id); }
-
 // [A-Za-z0-9][A-Za-z0-9._-]{0,200}, without "..".
 bool safe_artifact_name(const std::string& name) {
   if (name.empty() || name.size() > 201 || name.find("..") != std::string::npos) return false;
@@ -222,180 +201,18 @@ json number_array(const std::vector<double>& v) {
 }  // namespace
 
 void submit_case(ApiContext& ctx, const Request& req, const std::string& text, Response& res) {
-  auto parsed = parse_json_limited(text);
-  if (!parsed.value) {
-    const char* title = parsed.slug == "json-too-deep"       ? "JSON nested too deep"
-                        : parsed.slug == "json-key-too-long" ? "JSON object key too long"
-                                                             : "malformed JSON";
-    problem(res, 400, parsed.slug, title, parsed.detail);
+  std::optional<std::string> key;
+  if (req.has_header("Idempotency-Key")) key = req.get_header_value("Idempotency-Key");
+  const auto out = CaseService(ctx.store, ctx.queue, ctx.config).submit(text, key);
+  if (!out.accepted) {
+    const auto& p = out.problem;
+    problem(res, p.status, p.slug, p.title, p.detail, p.errors);
     return;
   }
-  json body = std::move(*parsed.value);
-  json errors = json::array();
-  auto err = [&](const std::string& path, const std::string& msg) {
-    errors.push_back({{"path", path}, {"message", msg}});
-  };
-  if (!body.is_object()) {
-    problem(res, 400, "invalid-request", "invalid request", "expected a JSON object",
-            json::array({{{"path", ""}, {"message", "expected an object"}}}));
-    return;
-  }
-  std::string name;
-  int ranks = 1;
-  SlurmOptions slurm_opts = ctx.config.slurm;
-  for (auto& [key, value] : body.items()) {
-    if (key == "name") {
-      if (!value.is_string())
-        err("/name", "expected a string");
-      else {
-        name = value.get<std::string>();
-        if (name.size() > 200) err("/name", "expected at most 200 characters");
-        if (std::any_of(name.begin(), name.end(),
-                        [](char ch) { return static_cast<unsigned char>(ch) < 0x20; }))
-          err("/name", "control characters are not allowed");
-      }
-    } else if (key == "ranks") {
-      if (!value.is_number_integer())
-        err("/ranks", "expected an integer >= 1");
-      else if (value.get<std::int64_t>() < 1)
-        err("/ranks", "expected an integer >= 1");
-      else if (ctx.config.launcher == LauncherKind::slurm && value.get<std::int64_t>() > 1000000)
-        err("/ranks", "expected at most 1000000");  // with Slurm its budget decides, at sbatch
-      else if (ctx.config.launcher == LauncherKind::mpirun && value.get<std::int64_t>() > ctx.queue.config().max_ranks)
-        err("/ranks", "asks for " + value.dump() + " ranks; the rank budget is " +
-                          std::to_string(ctx.queue.config().max_ranks));
-      else
-        ranks = value.get<int>();
-    } else if (key == "slurm") {  // partition, account, time_limit (slurm_launcher.hpp)
-      if (ctx.config.launcher != LauncherKind::slurm)
-        err("/slurm", "this service runs cases with mpirun; Slurm options need --launcher slurm");
-      else
-        for (const auto& [path, msg] : parse_slurm_request(value, ctx.config.slurm, slurm_opts)) err(path, msg);
-    } else if (key == "case") {
-      if (!value.is_object()) err("/case", "expected a case object");
-    } else if (key == "overrides") {
-      if (!value.is_object()) {
-        err("/overrides", "expected an object of dotted keys, e.g. {\"time.end\": 2.0}");
-      } else {
-        for (auto& [ok, ov] : value.items())
-          if (!is_dotted_key(ok))
-            err("/overrides/" + ok, "expected a dotted key such as \"time.end\"");
-      }
-    } else {
-      err("/" + key, "unknown key; expected name, case, ranks, overrides or slurm");
-    }
-  }
-  if (!body.contains("case")) err("/case", "required");
-  if (!errors.empty()) {
-    problem(res, 400, "invalid-request", "invalid request", "", errors);
-    return;
-  }
-
-  const std::string key = req.get_header_value("Idempotency-Key");
-  std::string hash;
-  if (req.has_header("Idempotency-Key")) {
-    const bool ok = !key.empty() && key.size() <= 255 &&
-                    std::all_of(key.begin(), key.end(), [](char ch) { return ch > 0x20 && ch < 0x7f; });
-    if (!ok) {
-      problem(res, 400, "invalid-idempotency-key", "invalid Idempotency-Key",
-              "expected 1 to 255 visible ASCII characters");
-      return;
-    }
-    hash = sha256_hex(dump_json(body));
-    if (auto prior = ctx.store.find_idempotent(key, hash)) {
-      if (prior->kind == CreateResult::Kind::key_conflict) {
-        problem(res, 422, "idempotency-key-reused", "Idempotency-Key reused",
-                "this key was first used with another request body");
-        return;
-      }
-      res.status = prior->status;
-      res.set_header("Idempotent-Replayed", "true");
-      res.set_header("Location", case_path(prior->id));
-      res.set_content(prior->body, "application/json");
-      return;
-    }
-  }
-
-  json doc = std::move(body["case"]);
-  if (body.contains("overrides")) {
-    for (auto& [ok, ov] : body["overrides"].items()) {
-      try {
-        sph::io::apply_override(doc, ok + "=" + dump_json(ov));
-      } catch (const sph::io::CaseError& e) {
-        for (const auto& p : e.problems()) err("/overrides/" + ok, p.message);
-        if (e.problems().empty()) err("/overrides/" + ok, e.what());
-      } catch (const std::exception& e) {
-        err("/overrides/" + ok, e.what());
-      }
-    }
-  }
-  // The whole case against this run (grid vs ranks, a fixed dt vs its bound, the memory
-  // estimate vs the service's limit), so that nothing accepted fails once it is queued.
-  if (errors.empty()) {
-    sph::io::ValidationLimits limits;
-    limits.max_memory_bytes = ctx.config.max_memory_bytes;
-    limits.memory_limit_name = ctx.config.max_memory_is_mem_available
-                                   ? "MemAvailable when the service started"
-                                   : "the service's --max-memory";
-    // A problem at a value an override set is reported at that override (/overrides/time.end),
-    // where the user wrote it, not at /case/time/end, which their case file does not hold.
-    std::vector<std::pair<std::string, std::string>> overridden;  // JSON pointer, dotted key
-    if (body.contains("overrides"))
-      for (const auto& [ok, ov] : body["overrides"].items()) {
-        std::string pointer;
-        std::stringstream segments(ok);
-        for (std::string seg; std::getline(segments, seg, '.');) {
-          std::string esc;
-          for (char ch : seg) esc += ch == '~' ? std::string("~0") : ch == '/' ? std::string("~1") : std::string(1, ch);
-          pointer += "/" + esc;
-        }
-        overridden.emplace_back(pointer, ok);
-      }
-    for (const auto& p : sph::io::validate_case(doc, ranks, limits)) {
-      std::string path = "/case" + p.path, message = p.message;
-      for (const auto& [pointer, ok] : overridden)
-        if (p.path == pointer || p.path.rfind(pointer + "/", 0) == 0) {
-          if (p.path != pointer) message = "at " + p.path + ": " + message;
-          path = "/overrides/" + ok;
-          break;
-        }
-      err(path, message);
-    }
-  }
-  if (!errors.empty()) {
-    problem(res, 400, "invalid-case", "invalid case", "", errors);
-    return;
-  }
-
-  NewCase nc;
-  nc.name = name;
-  nc.ranks = ranks;
-  if (auto t = doc.find("time"); t != doc.end() && t->is_object())
-    if (auto e = t->find("end"); e != t->end() && e->is_number()) nc.time_end = e->get<double>();
-  nc.case_doc = std::move(doc);
-  nc.idempotency_key = key;
-  nc.body_hash = hash;
-  if (ctx.config.launcher == LauncherKind::slurm) nc.slurm = slurm_opts.to_json();
-  const auto result = ctx.store.create_case(
-      nc,
-      [&](std::int64_t id, const json& d) {
-        const auto dir = ctx.queue.case_dir(id);
-        std::filesystem::create_directories(dir);
-        write_file_atomic(dir / "case.json", d.dump(2) + "\n");
-      },
-      [&](std::int64_t id) {
-        return dump_json(json{{"id", id}, {"state", "queued"}, {"href", case_path(id)}});
-      });
-  if (result.kind == CreateResult::Kind::key_conflict) {
-    problem(res, 422, "idempotency-key-reused", "Idempotency-Key reused",
-            "this key was first used with another request body");
-    return;
-  }
-  if (result.kind == CreateResult::Kind::replayed) res.set_header("Idempotent-Replayed", "true");
-  ctx.queue.wake();
-  res.status = result.status;
-  res.set_header("Location", case_path(result.id));
-  res.set_content(result.body, "application/json");
+  if (out.accepted->replayed) res.set_header("Idempotent-Replayed", "true");
+  res.status = out.accepted->status;
+  res.set_header("Location", case_path(out.accepted->id));
+  res.set_content(out.accepted->body, "application/json");
 }
 
 namespace {

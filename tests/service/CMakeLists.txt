@@ -12,7 +12,8 @@ add_executable(sph-service-tests
   test_lifecycle.cpp
   test_hostile.cpp
   test_accuracy.cpp
-  test_archive.cpp)
+  test_archive.cpp
+  test_case_service.cpp)
 target_link_libraries(sph-service-tests PRIVATE sph_service GTest::gtest GTest::gtest_main sph_warnings)
 list(GET SPH_MPIRUN 0 SPH_MPIRUN_PROGRAM)
 target_compile_definitions(sph-service-tests PRIVATE
