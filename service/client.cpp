@@ -21,6 +21,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "io/exit_codes.hpp"
 #include "util.hpp"
 
 namespace sph::service {
@@ -112,32 +113,32 @@ int submit_command(int argc, const char* const* argv) {
     }
   } catch (const std::exception& e) {  // CLI::ParseError too: e.g. "--url: 1 required TEXT missing"
     std::cerr << "sph-service submit: " << e.what() << "\n" << k_usage;
-    return 2;
+    return exit_bad_input;
   }
   if (case_file.empty()) {
     std::cerr << k_usage;
-    return 2;
+    return exit_bad_input;
   }
   const auto client = client_for(url);
   if (!client) {
     std::cerr << "sph-service submit: --url must be http://HOST:PORT\n";
-    return 2;
+    return exit_bad_input;
   }
   if (token_file.empty()) token_file = (std::filesystem::path(data_dir) / "token").string();
   const auto token = read_file(token_file);
   if (!token) {
     std::cerr << "sph-service submit: cannot read the token file " << token_file << "\n";
-    return 2;
+    return exit_bad_input;
   }
   const auto text = read_file(case_file);
   if (!text) {
     std::cerr << "sph-service submit: cannot read " << case_file << "\n";
-    return 2;
+    return exit_bad_input;
   }
   json case_doc = json::parse(*text, nullptr, false);
   if (case_doc.is_discarded()) {
     std::cerr << "sph-service submit: " << case_file << " is not JSON\n";
-    return 2;
+    return exit_bad_input;
   }
   if (name.empty()) name = std::filesystem::path(case_file).stem().string();
 
@@ -150,17 +151,17 @@ int submit_command(int argc, const char* const* argv) {
   auto r = c.Post("/api/v1/cases", body.dump(), "application/json");
   if (!r) {
     std::cerr << "sph-service submit: no answer from " << url << " (is the service running?)\n";
-    return 1;
+    return exit_failed;
   }
   if (r->status != 201) {
     print_problem(r->body);
-    return r->status == 400 ? 2 : 1;
+    return r->status == 400 ? exit_bad_input : exit_failed;
   }
   const auto id = json::parse(r->body)["id"].get<std::int64_t>();
   const std::string path = "/api/v1/cases/" + std::to_string(id);
   std::cout << "sph-service: case " << id << " queued (" << ranks << " ranks): " << url << path
             << std::endl;
-  if (!follow) return 0;
+  if (!follow) return exit_ok;
 
   const bool tty = ::isatty(STDOUT_FILENO) != 0;
   json last;
@@ -203,10 +204,10 @@ int submit_command(int argc, const char* const* argv) {
     std::cerr << last["stderr_tail"].get<std::string>() << "\n";
   std::cout << "case: " << url << path << "  (summary: " << url << path << "/summary, files: "
             << url << path << "/artifacts)\n";
-  if (state == "completed") return 0;
-  if (state == "unstable") return 3;
-  if (state == "failed" && last.value("exit_code", json()).is_number() && last["exit_code"] == 2) return 2;
-  return 1;
+  if (state == "completed") return exit_ok;
+  if (state == "unstable") return exit_unstable;
+  if (state == "failed" && last.value("exit_code", json()).is_number() && last["exit_code"] == exit_bad_input) return exit_bad_input;
+  return exit_failed;
 }
 
 }  // namespace sph::service

@@ -13,12 +13,36 @@
 #include <vector>
 
 #include "ingest.hpp"
+#include "io/exit_codes.hpp"
 #include "util.hpp"
 
 namespace sph::service {
 namespace {
 
 using Clock = std::chrono::steady_clock;
+
+// What an engine exit code says about the run, for the codes it defines (io/exit_codes.hpp)
+// but exit_failed, whose cause is in its stderr.
+struct EngineOutcome {
+  CaseState state;
+  std::string what, code_text;
+  // "numerically unstable (engine exit code 3)", or with `where` "(...; where)".
+  std::string reason(const std::string& where) const {
+    if (code_text.empty()) return where.empty() ? what : what + " (" + where + ")";
+    return what + " (" + code_text + (where.empty() ? "" : "; " + where) + ")";
+  }
+};
+
+std::optional<EngineOutcome> engine_outcome(int code) {
+  switch (code) {
+    case exit_ok: return EngineOutcome{CaseState::completed, "completed", ""};
+    case exit_bad_input: return EngineOutcome{CaseState::failed, "the engine refused the case", "exit code 2: bad input"};
+    case exit_unstable: return EngineOutcome{CaseState::unstable, "numerically unstable", "engine exit code 3"};
+    case exit_output:
+      return EngineOutcome{CaseState::failed, "the engine could not write its outputs", "exit code 4: output"};
+    default: return std::nullopt;
+  }
+}
 
 // The line of a stderr tail that best says why a run ended: the engine's last own message
 // ("sph-engine: ..."), else the last line that is not part of mpirun's framed banners.
@@ -577,15 +601,9 @@ void RunQueue::supervise(Run& run, const CaseRecord& rec) {
     state = CaseState::cancelled;
     reason = killed ? "cancelled by request (killed after the grace period)"
                     : "cancelled by request";
-  } else if (status.exited && status.code == 0) {
-    state = CaseState::completed;
-    reason = "completed";
-  } else if (status.exited && status.code == 3) {
-    state = CaseState::unstable;
-    reason = "numerically unstable (engine exit code 3)";
-  } else if (status.exited && status.code == 2) {
-    state = CaseState::failed;
-    reason = "the engine refused the case (exit code 2: bad input)";
+  } else if (const auto out = status.exited ? engine_outcome(status.code) : std::nullopt) {
+    state = out->state;
+    reason = out->reason("");
   } else {
     state = CaseState::failed;
     reason = "the engine failed (" + status.describe() + ")";
@@ -779,14 +797,9 @@ void RunQueue::supervise_slurm(Run& run, const CaseRecord& rec) {
     reason = "a node of the job failed: " + slurm_says;
   } else if (st == "COMPLETED" || st == "FAILED" || (st.empty() && engine_code)) {
     const std::string where = st.empty() ? job_text + ", which Slurm no longer lists" : slurm_says;
-    if (code && *code == 0) {
-      state = CaseState::completed;
-      reason = "completed (" + where + ")";
-    } else if (code && *code == 3) {
-      state = CaseState::unstable;
-      reason = "numerically unstable (engine exit code 3; " + where + ")";
-    } else if (code && *code == 2) {
-      reason = "the engine refused the case (exit code 2: bad input; " + where + ")";
+    if (const auto out = code ? engine_outcome(*code) : std::nullopt) {
+      state = out->state;
+      reason = out->reason(where);
     } else if (code) {
       reason = "the engine failed (exit code " + std::to_string(*code) + "; " + where + ")";
     } else {

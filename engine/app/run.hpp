@@ -1,6 +1,7 @@
 // Runs one case to its end time and writes the outputs into the output folder.
 #pragma once
 
+#include "io/exit_codes.hpp"
 #include <filesystem>
 #include <stdexcept>
 #include <string>
@@ -24,10 +25,7 @@ struct RestartError : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-// Exit codes of sph-engine.
-// exit_output: the outputs cannot be written (no space left in the output folder, a failed write);
-// every rank stops together (io::OutputError).
-enum ExitCode : int { exit_ok = 0, exit_failed = 1, exit_bad_input = 2, exit_unstable = 3, exit_output = 4 };
+// Exit codes of sph-engine: io/exit_codes.hpp.
 
 // Returns the process exit code. The case must have passed io::validate_case(doc, ranks, limits)
 // (the grid against the ranks, the bounds, a fixed dt against its bound, the memory). Outputs that

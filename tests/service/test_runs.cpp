@@ -115,6 +115,7 @@ TEST(ServiceRuns, ExitCodesBecomeStates) {
   const auto unstable = submit(*c, tiny_case("fake:steps=3,sleep=0.01,exit=3"), 2);
   const auto refused = submit(*c, tiny_case("fake:steps=1,sleep=0.01,exit=2"), 1);
   const auto failed = submit(*c, tiny_case("fake:steps=1,sleep=0.01,exit=7"), 1);
+  const auto no_output = submit(*c, tiny_case("fake:steps=1,sleep=0.01,exit=4"), 1);
   auto u = wait_terminal(*c, unstable);
   EXPECT_EQ(u["state"], "unstable");
   EXPECT_EQ(u["exit_code"], 3);
@@ -128,7 +129,13 @@ TEST(ServiceRuns, ExitCodesBecomeStates) {
   auto f = wait_terminal(*c, failed);
   EXPECT_EQ(f["state"], "failed");
   EXPECT_EQ(f["exit_code"], 7);
-  for (const auto& x : {u, b, f}) expect_no_engine_left(pgid_of(x));
+  EXPECT_NE(f["reason"].get<std::string>().find("the engine failed"), std::string::npos) << f["reason"];
+  auto o = wait_terminal(*c, no_output);  // exit_output: the outputs could not be written
+  EXPECT_EQ(o["state"], "failed");
+  EXPECT_EQ(o["exit_code"], 4);
+  EXPECT_NE(o["reason"].get<std::string>().find("could not write its outputs (exit code 4: output)"),
+            std::string::npos) << o["reason"];
+  for (const auto& x : {u, b, f, o}) expect_no_engine_left(pgid_of(x));
 }
 
 TEST(ServiceRuns, EngineThatCannotStartFailsTheCase) {
