@@ -234,8 +234,10 @@ void get_heatmap(ApiContext& ctx, const Request& req, Response& res) {
   if (req.has_param("metric")) {
     auto m = parse_metric(req.get_param_value("metric"));
     if (!m) {
-      problem(res, 400, "invalid-parameter", "invalid query parameter",
-              "metric: expected sph_time, sph_cpu, comm_time, n_fluid or n_total");
+      std::string names;  // "sph_time, ..., n_fluid or n_total", from the one list (store.cpp)
+      for (int i = 0; i < k_metric_count; ++i)
+        names += std::string(i == 0 ? "" : i + 1 == k_metric_count ? " or " : ", ") + to_string(static_cast<Metric>(i));
+      problem(res, 400, "invalid-parameter", "invalid query parameter", "metric: expected " + names);
       return;
     }
     metric = *m;

@@ -286,6 +286,18 @@ def run_api(service, engine, mpirun_program):
         for sub in ("heatmap", "steps", "summary", "gauges", "layout", "artifacts", "accuracy"):
             call("get", t + "/" + sub, c + "/" + sub)
         call("get", t + "/steps", c + "/steps?from=abc", expect={400})
+        # The heat-map metrics are defined once (service/store.cpp): the service's refusal of an
+        # unknown one lists them, and openapi.json's enum and the page's METRICS must say the same.
+        status, payload = call("get", t + "/heatmap", c + "/heatmap?metric=bogus", expect={400})
+        listed = re.findall(r"[a-z_]+", json.loads(payload).get("detail", "").split("expected", 1)[-1])
+        listed = [m for m in listed if m != "or"]
+        spec = json.loads((SCHEMAS / "openapi.json").read_text())
+        enum = next(p["schema"]["enum"] for p in spec["paths"]["/api/v1/cases/{id}/heatmap"]["get"]["parameters"]
+                    if p.get("name") == "metric")
+        page = re.findall(r"\['([a-z_]+)', '", re.search(r"const METRICS = \[(.*?)\];",
+                          (ROOT / "service/web/src/app.js").read_text(), re.S).group(1))
+        if not (listed == enum == page) or len(listed) < 5:
+            failures.append(f"heat-map metrics differ: service {listed}, openapi.json {enum}, app.js {page}")
         call("post", t + "/cancel", c + "/cancel", body={})
         status, _, payload = request(base, "get", c + "/artifacts", token)
         names = [a["name"] for a in json.loads(payload).get("items", [])] if status == 200 else []
