@@ -38,4 +38,4 @@ else
   echo "the service is still running: stop it with  pkill -f 'sph-service --data $data'"
 fi
 echo "results in $out: summary.json, gauges.csv, telemetry.ndjson, particles_*.h5 (open particles.xdmf in ParaView)"
-if [ -f "$ref" ] && [ -f "$out/gauges.csv" ]; then /usr/bin/python3 "$here/deploy/compare_front.py" "$out" "$ref"; fi
+if [ -f "$ref" ] && [ -f "$out/gauges.csv" ]; then /usr/bin/python3 "$here/deploy/compare_front.py" "$out"; fi

@@ -441,6 +441,38 @@ std::filesystem::path reference_dir() {
   return SPH_SERVICE_REFERENCE_DIR;
 }
 
+json accuracy_curves(const json& c, const Table& g, const References& refs, std::size_t max_points) {
+  json out = json::array();
+  if (!g.has("t") || g.rows == 0) return out;
+  const auto gauges = c.value("gauges", json::array());
+  const bool front = std::any_of(gauges.begin(), gauges.end(), [](const json& gg) { return gg.value("kind", "") == "front"; });
+  if (front && g.has("front")) {
+    // front_metrics' scaling: the distance run from the toe, d/H, against t √(g/H).
+    const Column col = column_of(c);
+    const Vec ts = ts_of(g, col);
+    const Vec disp = scaled(g.at("front"), col.block.at("max").at(0).get<double>(), col.H);
+    json run = json::array(), ref = json::array();
+    // Every k-th row and the last: at most floor((n - 1) / k) + 2 points.
+    const std::size_t n = ts.size();
+    const std::size_t stride = n <= max_points ? 1
+                               : max_points <= 2 ? std::max<std::size_t>(1, n - 1)
+                                                 : (n - 1 + max_points - 3) / (max_points - 2);
+    for (std::size_t i = 0; i < n; i += stride) run.push_back({num(ts[i]), num(disp[i])});
+    if ((n - 1) % stride != 0) run.push_back({num(ts[n - 1]), num(disp[n - 1])});
+    const Vec& rt = refs.martin_moyce.at("t_sqrt_g_over_H");
+    const Vec& rx = refs.martin_moyce.at("x_over_H");
+    for (std::size_t i = 0; i < rt.size(); ++i) ref.push_back({num(rt[i]), num(rx[i] - 0.5)});
+    out.push_back({{"name", "front"},
+                   {"x", "t √(g/H)"},
+                   {"y", "d/H"},
+                   {"scale", {{"H", col.H}, {"g", col.g}}},
+                   {"run", std::move(run)},
+                   {"reference", {{"label", "Martin & Moyce (1952), n² = 2"}, {"file", References::file_names()[0]},
+                                  {"points", std::move(ref)}}}});
+  }
+  return out;
+}
+
 json accuracy_metrics(const json& c, const Table& g, const References& refs) {
   json out = json::object();
   if (!g.has("t")) return out;

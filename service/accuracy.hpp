@@ -53,4 +53,12 @@ std::filesystem::path reference_dir();
 nlohmann::json accuracy_metrics(const nlohmann::json& resolved_case, const Table& gauges,
                                 const References& refs);
 
+// The curves those metrics compare, in the metrics' own scaling, for the page to draw: one
+// {"name", "x", "y" (axis titles), "scale", "run": [[x, y], ...], "reference": {"label", "file",
+// "points": [[x, y], ...]}} per comparison the case has (today: "front", d/H against t √(g/H),
+// against Martin & Moyce 1952, n² = 2). A run of more than `max_points` rows is every k-th row
+// (k the smallest that keeps it within max_points) and the last. NaN as null.
+nlohmann::json accuracy_curves(const nlohmann::json& resolved_case, const Table& gauges,
+                               const References& refs, std::size_t max_points = 2000);
+
 }  // namespace sph::service

@@ -488,6 +488,8 @@ std::optional<std::string> read_case_file(const std::filesystem::path& dir, cons
 void get_accuracy(ApiContext& ctx, const Request& req, Response& res) {
   auto c = find_case(ctx, req, res);
   if (!c) return;
+  std::optional<std::int64_t> max_points;  // of each curve's run (every k-th row, and the last)
+  if (!int_param(req, res, "max_points", 2, 1000000, max_points)) return;
   static std::mutex refs_mutex;
   static std::optional<References> refs;
   {
@@ -515,7 +517,8 @@ void get_accuracy(ApiContext& ctx, const Request& req, Response& res) {
   }
   json body = {{"id", c->id}, {"state", to_string(c->state)}, {"complete", c->state == CaseState::completed},
                {"case_from", source}, {"gauge_rows", 0}, {"sim_time", nullptr},
-               {"references", References::file_names()}, {"metrics", json::object()}, {"targets", json::object()}};
+               {"references", References::file_names()}, {"metrics", json::object()}, {"targets", json::object()},
+               {"curves", json::array()}};
   const auto gauges_text = read_case_file(dir, "gauges.csv");
   if (!resolved.is_object() || !gauges_text) {
     body["case_from"] = resolved.is_object() ? json(source) : json(nullptr);
@@ -527,6 +530,7 @@ void get_accuracy(ApiContext& ctx, const Request& req, Response& res) {
     body["gauge_rows"] = g.rows;
     if (g.rows && g.has("t")) body["sim_time"] = g.at("t").back();
     body["metrics"] = accuracy_metrics(resolved, g, *refs);
+    body["curves"] = accuracy_curves(resolved, g, *refs, static_cast<std::size_t>(max_points.value_or(2000)));
   } catch (const std::exception& e) {
     problem(res, 422, "unreadable-gauges", "the case's gauges cannot be evaluated", e.what());
     return;

@@ -19,6 +19,7 @@
 namespace {
 
 using namespace svc_test;
+using sph::service::accuracy_curves;
 using sph::service::accuracy_metrics;
 using sph::service::load_references;
 using sph::service::parse_csv;
@@ -233,6 +234,36 @@ TEST_F(Accuracy, OneGaugeRowAnswersWithoutTheRunningMeans) {
   EXPECT_NO_THROW(m = accuracy_metrics(c, g, refs));
   EXPECT_FALSE(m.contains("p_min"));
   EXPECT_FALSE(m.contains("impact_peak_001H"));
+}
+
+// The front curve the page draws: the run in front_metrics' scaling (d/H against t √(g/H)), at
+// most max_points of it with the last row, and Martin & Moyce's table as metrics.py reads it.
+TEST_F(Accuracy, FrontCurveIsTheMetricsScaling) {
+  const json c = shipped("dam_break_2d.json");
+  const auto g = parse_csv(dam_break_gauges(c, 1.0, 0.004), true);
+  const auto& b = c["fluid_blocks"][0];
+  const double H = b["max"][1].get<double>() - b["min"][1].get<double>(), toe = b["max"][0].get<double>();
+  const double s = std::sqrt(9.81 / H);
+  const json all = accuracy_curves(c, g, refs, g.rows);
+  ASSERT_EQ(all.size(), 1u);
+  const json& f = all[0];
+  EXPECT_EQ(f["name"], "front");
+  ASSERT_EQ(f["run"].size(), g.rows);
+  for (std::size_t i = 0; i < g.rows; i += 37) {
+    EXPECT_NEAR(f["run"][i][0].get<double>(), g.at("t")[i] * s, 1e-12);
+    EXPECT_NEAR(f["run"][i][1].get<double>(), (g.at("front")[i] - toe) / H, 1e-12);
+  }
+  const auto& rt = refs.martin_moyce.at("t_sqrt_g_over_H");
+  ASSERT_EQ(f["reference"]["points"].size(), rt.size());
+  EXPECT_DOUBLE_EQ(f["reference"]["points"][0][0].get<double>(), 0.205);  // T = 0.41 of Table 2, over n = 2
+  EXPECT_DOUBLE_EQ(f["reference"]["points"][0][1].get<double>(), 0.555 - 0.5);
+  const json few = accuracy_curves(c, g, refs, 40)[0]["run"];
+  EXPECT_LE(few.size(), 40u);
+  EXPECT_GE(few.size(), 20u);
+  EXPECT_DOUBLE_EQ(few.back()[0].get<double>(), g.at("t").back() * s);  // the last row is kept
+  // A still-water case has no front: no curve.
+  const json sw = shipped("still_water_2d.json");
+  EXPECT_TRUE(accuracy_curves(sw, parse_csv(still_water_gauges(sw, 0.5, 0.01), true), refs).empty());
 }
 
 TEST(AccuracyCsv, TornLastRowIsLeftOutAndBadRowsAreRefused) {

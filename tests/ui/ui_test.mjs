@@ -480,6 +480,9 @@ async function liveGauges() {
   assert.equal(state.body.state, 'running');
   await page.locator('[data-testid="case-state"]', { hasText: 'running' }).waitFor();
   assert.equal(await page.getByText('This case has no front gauge').count(), 0);
+  // The front against Martin & Moyce from /accuracy's curve: the run's rows and the 15 of Table 2.
+  await page.locator('[data-testid="front-chart"][data-reference-points="15"]').waitFor();
+  assert.ok(Number(await page.getByTestId('front-chart').getAttribute('data-points')) > 0);
   mkdirSync(outDir, { recursive: true });
   await page.screenshot({ path: join(outDir, 'screenshot-live-gauges.png'), fullPage: true });
   assert.deepEqual(problems, []);

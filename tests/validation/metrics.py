@@ -93,21 +93,29 @@ def column(case):
     return b, a, H, g
 
 
-def front_metrics(case, gauges):
+def front_comparison(case, gauges):
+    """The front against Martin & Moyce (1952), n^2 = 2, at the reference's times: a list of
+    (t sqrt(g/H), d/H of the reference, d/H of the run), d the distance run from the column's toe,
+    up to the run's end or 0.05 H before its front meets the far wall."""
     b, a, H, g = column(case)
     ts = gauges["t"] * math.sqrt(g / H)
     disp = (gauges["front"] - b["max"][0]) / H  # how far the front has run from the column's toe
     to_wall = (case["tank"]["max"][0] - b["max"][0]) / H
     ref = read_ref("dambreak_front_martin_moyce_n2-2_table2.csv")
     ref_disp = ref["x_over_H"] - 0.5  # n^2 = 2: the toe starts at a = H/2
-    err = []
+    out = []
     for t, d in zip(ref["t_sqrt_g_over_H"], ref_disp):
         if t > ts[-1]:
             break
         dr = float(np.interp(t, ts, disp))
         if dr > to_wall - 0.05:
             break
-        err.append(dr - d)
+        out.append((float(t), float(d), dr))
+    return out
+
+
+def front_metrics(case, gauges):
+    err = [dr - d for _, d, dr in front_comparison(case, gauges)]
     if not err:
         return {}
     e = np.array(err)

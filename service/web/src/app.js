@@ -10,7 +10,6 @@ import {
   TitleComponent, TooltipComponent, VisualMapComponent,
 } from 'echarts/components';
 import { CanvasRenderer } from 'echarts/renderers';
-import martinMoyce from './martin_moyce.json';
 
 echarts.use([HeatmapChart, LineChart, ScatterChart, DataZoomComponent, GraphicComponent, GridComponent,
   LegendComponent, MarkAreaComponent, TitleComponent, TooltipComponent, VisualMapComponent, CanvasRenderer]);
@@ -554,7 +553,7 @@ function caseView(id) {
     viewer.section,
     h('section', {}, h('h2', { text: 'Artifacts' }), artifacts));
 
-  let record = null, caseDoc = null, submittedDoc = null, resolvedDoc = null, tRange = [0, 0], layoutFollowsEnd = true, reference = null, heatRequests = 0;
+  let record = null, caseDoc = null, submittedDoc = null, resolvedDoc = null, tRange = [0, 0], layoutFollowsEnd = true, heatRequests = 0;
   const active = () => !record || ACTIVE.has(record.state);
 
   async function loadHeatmap() {
@@ -672,40 +671,39 @@ function caseView(id) {
         style: { text: active() ? 'waiting for the first gauge row' : 'no gauge rows', fill: '#999' } }],
     }, true);
     if (!g.t.length || !others.length) emptyChart(gauges.chart, !g.t.length ? (active() ? 'waiting for the first gauge row' : 'no gauge rows') : 'no gauges but the front');
-    // The front against Martin & Moyce (1952), n² = 2, in the study's metric
-    // (tests/validation/metrics.py, deploy/compare_front.py): the distance run from the toe
-    // over the column height, d/H, against t √(g/H).
+    // The front against Martin & Moyce (1952), n² = 2, as /accuracy's "front" curve: the study's
+    // scaling (tests/validation/metrics.py), computed by the service, the distance run from the
+    // toe over the column height, d/H, against t √(g/H).
     const block = caseDoc?.fluid_blocks?.[0];
     const hasFront = g.names.includes('front');
-    if (!hasFront || !block || !caseDoc.gravity) {
+    if (!hasFront || !block) {
       frontNote.textContent = 'This case has no front gauge.';
       front.chart.setOption({ graphic: [{ type: 'text', left: 'center', top: 'middle', style: { text: 'no front gauge', fill: '#999' } }] }, true);
       return;
     }
     if (!g.t.length) { frontNote.textContent = ''; emptyChart(front.chart, active() ? 'waiting for the first gauge row' : 'no gauge rows'); return; }
-    reference = martinMoyce;
-    const H = block.max[1] - block.min[1];
-    const a = block.max[0] - block.min[0];
-    const grav = Math.hypot(...caseDoc.gravity);
-    const n2ref = 2; // the table's column: height = 2 × base; T = n t √(g/a) = n² t √(g/H), Z = x/a = n² x/H
-    frontNote.textContent = `d = x_front − x_toe, H the column height (${fmt(H)} m), g = ${fmt(grav)} m/s². ` +
+    let acc = null, why = '';
+    try { acc = await api(`/cases/${id}/accuracy?max_points=2000`); } catch (e) { why = e.message; }
+    const curve = acc?.curves?.find((c) => c.name === 'front');
+    if (!curve) { frontNote.textContent = `The front cannot be compared: ${why || 'no front curve from /accuracy'}.`; emptyChart(front.chart, 'no comparison'); return; }
+    const H = curve.scale.H, a = block.max[0] - block.min[0];
+    front.el.dataset.points = String(curve.run.length);
+    front.el.dataset.referencePoints = String(curve.reference.points.length);
+    frontNote.textContent = `d = x_front − x_toe, H the column height (${fmt(H)} m), g = ${fmt(curve.scale.g)} m/s². ` +
       `This column: height/width n² = ${fmt(H / a)}; the reference's n² = 2` +
-      (Math.abs(H / a - 2) > 0.05 ? ', so part of any difference is the scene.' : '.') + ` Reference: ${reference.source}.`;
+      (Math.abs(H / a - 2) > 0.05 ? ', so part of any difference is the scene.' : '.') + ` Reference: ${curve.reference.label} (${curve.reference.file}).`;
     front.chart.setOption({
       animation: false,
       tooltip: { trigger: 'axis' },
       legend: { top: 0 },
       grid: { left: 55, right: 20, top: 48, bottom: 62 },
-      xAxis: { type: 'value', name: 't √(g/H)', nameLocation: 'middle', nameGap: 26 },
-      yAxis: { type: 'value', name: 'd/H', min: 0 },
+      xAxis: { type: 'value', name: curve.x, nameLocation: 'middle', nameGap: 26 },
+      yAxis: { type: 'value', name: curve.y, min: 0 },
       dataZoom: zoomX(),
       series: [
-        { type: 'line', name: 'this run', showSymbol: false,
-          data: g.t.map((t, i) => [t * Math.sqrt(grav / H), (g.series.front[i] - block.max[0]) / H]) },
-        { type: 'scatter', name: 'Martin & Moyce 1952, n² = 2', symbolSize: 7,
-          data: reference.T.map((T, i) => [T / n2ref, reference.Z[i] / n2ref - 1 / n2ref]) },
+        { type: 'line', name: 'this run', showSymbol: false, data: curve.run },
+        { type: 'scatter', name: curve.reference.label, symbolSize: 7, data: curve.reference.points },
       ],
-      graphic: g.t.length ? [] : [{ type: 'text', left: 'center', top: 'middle', style: { text: 'waiting for the first gauge row', fill: '#999' } }],
     }, true);
   }
 
@@ -1093,37 +1091,12 @@ function snapshotViewer(id, doc) {
 
 // ------------------------------------------------------------------ compare
 
-// The front against Martin & Moyce (1952), n² = 2, in the study's metric (deploy/compare_front.py,
-// tests/validation/metrics.py front_rms_H): d/H against t √(g/H), and the RMS of the run minus
-// the reference at the reference's times, up to 0.05 H before the run's front meets the far wall.
 // E_max mean and max: the engine's load-balancing checks when it made any, else the
 // telemetry's per-step E_max (a run without balancing reports 0 checks and E_max 0).
 function eMax(sm) {
   const lb = sm.load_balance || {}, tl = sm.telemetry?.load_balance;
   if (lb.checks === 0 && tl) return { mean: tl.e_max_mean, max: tl.e_max_max, from: 'per step, telemetry' };
   return { mean: lb.e_max_mean, max: lb.e_max_max, from: lb.checks ? `${lb.checks} balancing checks` : 'per step' };
-}
-
-function frontMetric(g, doc) {
-  const block = doc?.fluid_blocks?.[0];
-  if (!g.names.includes('front') || !block || !doc.gravity || !g.t.length) return null;
-  const H = block.max[1] - block.min[1], grav = Math.hypot(...doc.gravity);
-  const run = g.t.map((t, i) => [t * Math.sqrt(grav / H), (g.series.front[i] - block.max[0]) / H]);
-  const ref = martinMoyce.T.map((T, i) => [T / 2, martinMoyce.Z[i] / 2 - 0.5]);
-  const toWall = doc.tank ? (doc.tank.max[0] - block.max[0]) / H : Infinity;
-  const at = (t) => {
-    for (let i = 1; i < run.length; ++i)
-      if (run[i][0] >= t) return run[i - 1][1] + (run[i][1] - run[i - 1][1]) * (t - run[i - 1][0]) / (run[i][0] - run[i - 1][0]);
-    return null;
-  };
-  const err = [];
-  for (const [t, d] of ref) {
-    const r = at(t);
-    if (r === null || r > toWall - 0.05) break;
-    err.push(r - d);
-  }
-  const rms = err.length ? Math.sqrt(err.reduce((a, e) => a + e * e, 0) / err.length) : null;
-  return { run, ref, rms, compared: err.length };
 }
 
 function compareView(ids) {
@@ -1175,20 +1148,20 @@ function compareView(ids) {
     const rows = await Promise.all(cards.map(async (k) => {
       k.record = await api(`/cases/${k.cid}`).catch((e) => { e.final = true; throw e; });
       if (!k.doc) k.doc = await api(`/cases/${k.cid}/artifacts/case.json`).catch(() => null);
-      const [sm, hm, g, acc] = await Promise.all([api(`/cases/${k.cid}/summary`),
-        api(`/cases/${k.cid}/heatmap?metric=sph_time&bins=100`), api(`/cases/${k.cid}/gauges?max_points=2000`),
-        api(`/cases/${k.cid}/accuracy`)]);
-      return { k, sm, hm, g, acc };
+      const [sm, hm, acc] = await Promise.all([api(`/cases/${k.cid}/summary`),
+        api(`/cases/${k.cid}/heatmap?metric=sph_time&bins=100`), api(`/cases/${k.cid}/accuracy?max_points=2000`)]);
+      return { k, sm, hm, acc };
     }));
     anyActive = rows.some(({ k }) => ACTIVE.has(k.record.state));
     let hi = 0;
     for (const { hm } of rows) for (const row of hm.values) for (const v of row) if (v !== null) hi = Math.max(hi, v);
     const frontSeries = [];
     let refDrawn = false;
-    for (const { k, sm, hm, g, acc } of rows) {
+    for (const { k, sm, hm, acc } of rows) {
       const r = k.record, eng = sm.engine && typeof sm.engine === 'object' ? sm.engine : null;
       k.head.replaceChildren(`${r.name || 'case'} (case ${k.cid}) `, stateBadge(r.state));
-      const fm = frontMetric(g, k.doc);
+      // The front in the study's scaling, as the service computes it (/accuracy's "front" curve).
+      const fm = (acc.curves ?? []).find((c) => c.name === 'front');
       const wall = eng?.wall_time_s ?? sm.wall_time_s;
       const facts = [
         ['ranks', String(r.ranks)], ['spacing', k.doc ? `${fmt(k.doc.particle_spacing)} m` : '–'],
@@ -1220,7 +1193,7 @@ function compareView(ids) {
       }, true);
       if (fm) {
         frontSeries.push({ type: 'line', name: `case ${k.cid}`, showSymbol: false, data: fm.run });
-        if (!refDrawn) { frontSeries.push({ type: 'scatter', name: 'Martin & Moyce 1952, n² = 2', symbolSize: 7, data: fm.ref }); refDrawn = true; }
+        if (!refDrawn) { frontSeries.push({ type: 'scatter', name: fm.reference.label, symbolSize: 7, data: fm.reference.points }); refDrawn = true; }
       }
     }
     front.chart.setOption({
