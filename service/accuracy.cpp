@@ -420,17 +420,22 @@ Table parse_csv(const std::string& text, bool drop_torn_tail) {
 const std::vector<std::string>& References::file_names() {
   static const std::vector<std::string> names = {"dambreak_front_martin_moyce_n2-2_table2.csv",
                                                  "dambreak_pressure_buchner2002_P1_pysph.csv",
-                                                 "dambreak_pressure_marrone2011_deltaSPH_P1.csv"};
+                                                 "dambreak_pressure_marrone2011_deltaSPH_P1.csv",
+                                                 "wedge_zhao1996_force_byeye.csv",
+                                                 "wedge_zhao1996_velocity_byeye.csv"};
   return names;
 }
 
 References load_references(const std::filesystem::path& dir) {
   const auto& n = References::file_names();
-  References r{read_table_file(dir / n[0]), read_table_file(dir / n[1]), read_table_file(dir / n[2])};
+  References r{read_table_file(dir / n[0]), read_table_file(dir / n[1]), read_table_file(dir / n[2]),
+                read_table_file(dir / n[3]), read_table_file(dir / n[4])};
   const std::vector<std::tuple<const Table*, const char*, const char*>> need = {
       {&r.martin_moyce, "t_sqrt_g_over_H", n[0].c_str()}, {&r.martin_moyce, "x_over_H", n[0].c_str()},
       {&r.buchner, "t_sqrt_g_over_H", n[1].c_str()},      {&r.buchner, "p_over_rho_g_H", n[1].c_str()},
-      {&r.marrone_p1, "t_sqrt_g_over_H", n[2].c_str()},   {&r.marrone_p1, "p_H320", n[2].c_str()}};
+      {&r.marrone_p1, "t_sqrt_g_over_H", n[2].c_str()},   {&r.marrone_p1, "p_H320", n[2].c_str()},
+      {&r.wedge_force, "t_s", n[3].c_str()},              {&r.wedge_force, "F_meas_N", n[3].c_str()},
+      {&r.wedge_velocity, "t_s", n[4].c_str()},           {&r.wedge_velocity, "V_meas_m_s", n[4].c_str()}};
   for (const auto& [table, column, file] : need)
     if (!table->has(column)) throw std::runtime_error(std::string(file) + ": no column " + column);
   return r;
@@ -441,9 +446,49 @@ std::filesystem::path reference_dir() {
   return SPH_SERVICE_REFERENCE_DIR;
 }
 
+// [[x_i, y_i], ...]: every k-th row and the last, at most max_points (see accuracy.hpp).
+json decimated(const Vec& x, const Vec& y, std::size_t max_points) {
+  json run = json::array();
+  const std::size_t n = x.size();
+  if (n == 0) return run;
+  const std::size_t stride = n <= max_points ? 1
+                             : max_points <= 2 ? std::max<std::size_t>(1, n - 1)
+                                               : (n - 1 + max_points - 3) / (max_points - 2);
+  for (std::size_t i = 0; i < n; i += stride) run.push_back({num(x[i]), num(y[i])});
+  if ((n - 1) % stride != 0) run.push_back({num(x[n - 1]), num(y[n - 1])});
+  return run;
+}
+
+json points(const Vec& x, const Vec& y, double y_scale) {
+  json out = json::array();
+  for (std::size_t i = 0; i < x.size() && i < y.size(); ++i) out.push_back({num(x[i]), num(y[i] * y_scale)});
+  return out;
+}
+
 json accuracy_curves(const json& c, const Table& g, const References& refs, std::size_t max_points) {
   json out = json::array();
   if (!g.has("t") || g.rows == 0) return out;
+  // The falling wedge (wedge_entry*): each free body's downward velocity and vertical force
+  // against Zhao, Faltinsen & Aarsnes (1996), t = 0 at keel contact in both.
+  if (c.value("name", "").rfind("wedge_entry", 0) == 0)
+    for (const auto& solid : c.value("solids", json::array())) {
+      if (!solid.contains("motion") || solid["motion"].value("kind", "") != "free") continue;
+      const std::string S = solid.value("name", "");
+      if (!g.has(S + "_v") || !g.has(S + "_fy")) continue;
+      Vec down = g.at(S + "_v");
+      for (double& v : down) v = -v;
+      constexpr double section = 0.2;  // m: the rig's force-measuring section
+      out.push_back({{"name", S + "_velocity"}, {"x", "t (s)"}, {"y", "downward velocity (m/s)"},
+                     {"scale", json::object()}, {"run", decimated(g.at("t"), down, max_points)},
+                     {"reference", {{"label", "Zhao, Faltinsen & Aarsnes (1996), measured (by eye, ±0.05 m/s)"},
+                                    {"file", References::file_names()[4]},
+                                    {"points", points(refs.wedge_velocity.at("t_s"), refs.wedge_velocity.at("V_meas_m_s"), 1.0)}}}});
+      out.push_back({{"name", S + "_force"}, {"x", "t (s)"}, {"y", "vertical force (N/m)"},
+                     {"scale", {{"section_m", section}}}, {"run", decimated(g.at("t"), g.at(S + "_fy"), max_points)},
+                     {"reference", {{"label", "Zhao, Faltinsen & Aarsnes (1996), measured on the 0.2 m section ÷ 0.2 m (by eye, ±1,250 N/m)"},
+                                    {"file", References::file_names()[3]},
+                                    {"points", points(refs.wedge_force.at("t_s"), refs.wedge_force.at("F_meas_N"), 1.0 / section)}}}});
+    }
   const auto gauges = c.value("gauges", json::array());
   const bool front = std::any_of(gauges.begin(), gauges.end(), [](const json& gg) { return gg.value("kind", "") == "front"; });
   if (front && g.has("front")) {
@@ -451,14 +496,7 @@ json accuracy_curves(const json& c, const Table& g, const References& refs, std:
     const Column col = column_of(c);
     const Vec ts = ts_of(g, col);
     const Vec disp = scaled(g.at("front"), col.block.at("max").at(0).get<double>(), col.H);
-    json run = json::array(), ref = json::array();
-    // Every k-th row and the last: at most floor((n - 1) / k) + 2 points.
-    const std::size_t n = ts.size();
-    const std::size_t stride = n <= max_points ? 1
-                               : max_points <= 2 ? std::max<std::size_t>(1, n - 1)
-                                                 : (n - 1 + max_points - 3) / (max_points - 2);
-    for (std::size_t i = 0; i < n; i += stride) run.push_back({num(ts[i]), num(disp[i])});
-    if ((n - 1) % stride != 0) run.push_back({num(ts[n - 1]), num(disp[n - 1])});
+    json run = decimated(ts, disp, max_points), ref = json::array();
     const Vec& rt = refs.martin_moyce.at("t_sqrt_g_over_H");
     const Vec& rx = refs.martin_moyce.at("x_over_H");
     for (std::size_t i = 0; i < rt.size(); ++i) ref.push_back({num(rt[i]), num(rx[i] - 0.5)});

@@ -36,10 +36,12 @@ struct References {
   Table martin_moyce;  // dambreak_front_martin_moyce_n2-2_table2.csv
   Table buchner;       // dambreak_pressure_buchner2002_P1_pysph.csv
   Table marrone_p1;    // dambreak_pressure_marrone2011_deltaSPH_P1.csv
+  Table wedge_force;     // wedge_zhao1996_force_byeye.csv
+  Table wedge_velocity;  // wedge_zhao1996_velocity_byeye.csv
   static const std::vector<std::string>& file_names();
 };
 
-// Reads the three files from `dir`; throws std::runtime_error naming the file that is missing
+// Reads the files from `dir`; throws std::runtime_error naming the file that is missing
 // or unreadable (by its name, not its path).
 References load_references(const std::filesystem::path& dir);
 
@@ -56,7 +58,10 @@ nlohmann::json accuracy_metrics(const nlohmann::json& resolved_case, const Table
 // The curves those metrics compare, in the metrics' own scaling, for the page to draw: one
 // {"name", "x", "y" (axis titles), "scale", "run": [[x, y], ...], "reference": {"label", "file",
 // "points": [[x, y], ...]}} per comparison the case has (today: "front", d/H against t √(g/H),
-// against Martin & Moyce 1952, n² = 2). A run of more than `max_points` rows is every k-th row
+// against Martin & Moyce 1952, n² = 2; for the falling wedge, a free body S of a case named
+// wedge_entry*, "S_velocity" (downward, −S_v) and "S_force" (S_fy, N/m) against Zhao et al. 1996,
+// whose force on the 0.2 m measuring section is divided by 0.2 m, as tests/validation/wedge.py
+// does). A run of more than `max_points` rows is every k-th row
 // (k the smallest that keeps it within max_points) and the last. NaN as null.
 nlohmann::json accuracy_curves(const nlohmann::json& resolved_case, const Table& gauges,
                                const References& refs, std::size_t max_points = 2000);

@@ -266,6 +266,39 @@ TEST_F(Accuracy, FrontCurveIsTheMetricsScaling) {
   EXPECT_TRUE(accuracy_curves(sw, parse_csv(still_water_gauges(sw, 0.5, 0.01), true), refs).empty());
 }
 
+// The falling wedge's curves: a free body S of a wedge_entry case gives its downward velocity
+// (−S_v) and force (S_fy) against Zhao et al. (1996), the force section's N over 0.2 m.
+TEST_F(Accuracy, WedgeCurvesAgainstZhao) {
+  const json c = json::parse(R"({"name": "wedge_entry_2d", "solids": [
+      {"name": "wedge", "vertices": [[1.5, 1.5], [1.75, 1.64], [1.25, 1.64]], "motion": {"kind": "free", "mass": 241}},
+      {"name": "plate", "vertices": [[0, 0], [1, 0], [1, 1]]}]})");
+  std::string csv = "t,wedge_v,wedge_fy,plate_v,plate_fy\n";
+  for (int i = 0; i <= 300; ++i) {
+    const double t = i * 1e-4;
+    csv += fmt(t) + "," + fmt(-6.15 + 40 * t) + "," + fmt(1e6 * t) + ",0,0\n";
+  }
+  const auto g = parse_csv(csv, true);
+  const json curves = accuracy_curves(c, g, refs, 100);
+  ASSERT_EQ(curves.size(), 2u) << curves.dump();  // the fixed plate has none
+  const json& v = curves[0];
+  const json& f = curves[1];
+  EXPECT_EQ(v["name"], "wedge_velocity");
+  EXPECT_EQ(f["name"], "wedge_force");
+  EXPECT_LE(v["run"].size(), 100u);
+  EXPECT_DOUBLE_EQ(v["run"][0][1].get<double>(), 6.15);  // downward positive
+  EXPECT_DOUBLE_EQ(v["run"].back()[0].get<double>(), 0.03);
+  EXPECT_NEAR(f["run"].back()[1].get<double>(), 3e4, 1e-9);
+  const auto& ft = refs.wedge_force.at("t_s");
+  ASSERT_EQ(f["reference"]["points"].size(), ft.size());
+  for (std::size_t i = 0; i < ft.size(); ++i)
+    EXPECT_DOUBLE_EQ(f["reference"]["points"][i][1].get<double>(), refs.wedge_force.at("F_meas_N")[i] / 0.2);
+  EXPECT_DOUBLE_EQ(v["reference"]["points"][0][1].get<double>(), 6.15);  // the entry speed, t = 0
+  // Another scene with a free body: no reference to draw against.
+  json other = c;
+  other["name"] = "floating_box";
+  EXPECT_TRUE(accuracy_curves(other, g, refs).empty());
+}
+
 TEST(AccuracyCsv, TornLastRowIsLeftOutAndBadRowsAreRefused) {
   const auto t = parse_csv("# comment\nt,front\n0,1\n0.1,1.5\n0.2,1.", true);
   EXPECT_EQ(t.rows, 2u);

@@ -484,6 +484,11 @@ function caseView(id) {
   const layoutLabel = h('span', { class: 'muted' });
   const artifacts = h('ul', { 'data-testid': 'artifacts' });
   const frontNote = h('p', { class: 'muted' });
+  // /accuracy's other curves (a falling wedge's velocity and force against Zhao et al. 1996):
+  // one chart each, made when a curve first appears.
+  const curveCharts = new Map();
+  const curvesBox = h('div', { class: 'grid', 'data-testid': 'reference-charts', 'data-curves': 0 });
+  const curvesSection = h('section', { hidden: true }, h('h2', { text: 'Against the references' }), curvesBox);
 
   const errorSlot = h('div');
   const viewer = snapshotViewer(id, () => caseDoc);
@@ -548,6 +553,7 @@ function caseView(id) {
       h('section', {}, h('h2', { text: 'Per-step wall time and imbalance E_max' }), steps.el),
       h('section', {}, h('h2', { text: 'Front gauge against Martin & Moyce (1952)' }), front.el, frontNote),
       h('section', {}, h('h2', { text: 'Gauges' }), gauges.el)),
+    curvesSection,
     h('section', {}, h('div', { class: 'toolbar' }, h('h2', { text: 'Subdomain layout' }),
       h('label', {}, 'time ', layoutSlider), layoutLabel), layout.el),
     viewer.section,
@@ -676,14 +682,15 @@ function caseView(id) {
     // toe over the column height, d/H, against t √(g/H).
     const block = caseDoc?.fluid_blocks?.[0];
     const hasFront = g.names.includes('front');
+    let acc = null, why = '';
+    if (g.t.length) try { acc = await api(`/cases/${id}/accuracy?max_points=2000`); } catch (e) { why = e.message; }
+    drawCurves((acc?.curves ?? []).filter((c) => c.name !== 'front'));
     if (!hasFront || !block) {
       frontNote.textContent = 'This case has no front gauge.';
       front.chart.setOption({ graphic: [{ type: 'text', left: 'center', top: 'middle', style: { text: 'no front gauge', fill: '#999' } }] }, true);
       return;
     }
     if (!g.t.length) { frontNote.textContent = ''; emptyChart(front.chart, active() ? 'waiting for the first gauge row' : 'no gauge rows'); return; }
-    let acc = null, why = '';
-    try { acc = await api(`/cases/${id}/accuracy?max_points=2000`); } catch (e) { why = e.message; }
     const curve = acc?.curves?.find((c) => c.name === 'front');
     if (!curve) { frontNote.textContent = `The front cannot be compared: ${why || 'no front curve from /accuracy'}.`; emptyChart(front.chart, 'no comparison'); return; }
     const H = curve.scale.H, a = block.max[0] - block.min[0];
@@ -705,6 +712,33 @@ function caseView(id) {
         { type: 'scatter', name: curve.reference.label, symbolSize: 7, data: curve.reference.points },
       ],
     }, true);
+  }
+
+  function drawCurves(curves) {
+    curvesSection.hidden = curves.length === 0;
+    curvesBox.dataset.curves = String(curves.length);
+    for (const c of curves) {
+      let k = curveCharts.get(c.name);
+      if (!k) {
+        k = mk({ 'data-testid': `curve-${c.name}`, 'aria-label': `${c.y} against ${c.reference.label}` });
+        curveCharts.set(c.name, k);
+        curvesBox.append(h('section', {}, h('h3', { text: `${c.name.replace(/_/g, ' ')}: ${c.y}` }), k.el,
+          h('p', { class: 'muted', text: `Reference: ${c.reference.label} (${c.reference.file}).` })));
+      }
+      k.el.dataset.points = String(c.run.length);
+      k.el.dataset.referencePoints = String(c.reference.points.length);
+      k.chart.setOption({
+        animation: false, tooltip: { trigger: 'axis' }, legend: { top: 0 },
+        grid: { left: 64, right: 20, top: 48, bottom: 62 },
+        xAxis: { type: 'value', name: c.x, nameLocation: 'middle', nameGap: 26 },
+        yAxis: { type: 'value', name: c.y },
+        dataZoom: zoomX(),
+        series: [
+          { type: 'line', name: 'this run', showSymbol: false, data: c.run },
+          { type: 'scatter', name: c.reference.label, symbolSize: 7, data: c.reference.points },
+        ],
+      }, true);
+    }
   }
 
   async function loadLayout() {
