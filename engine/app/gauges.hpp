@@ -61,6 +61,7 @@ struct GaugePartials {
   std::vector<EdgeHistogram> hist;  // front and elevation gauges
   std::vector<ExactSum> num, den;   // pressure gauges (Shepard sums) and kinetic energy (num)
   std::vector<ExactSum> solid_f;    // the fluid's force on each solid, D components each
+  std::vector<ExactSum> solid_torque;  // the fluid's torque on each solid about its reference point
 };
 
 template <int D>
@@ -76,6 +77,7 @@ GaugePartials gauge_partials(const Solver<D>& s, const std::vector<io::GaugeSpec
   out.num.resize(gauges.size());
   out.den.resize(gauges.size());
   out.solid_f = s.solid_force();
+  out.solid_torque = s.solid_torque();
   for (std::size_t k = 0; k < gauges.size(); ++k) {
     const io::GaugeSpec& g = gauges[k];
     if (g.kind == "front") {
@@ -141,15 +143,22 @@ inline std::vector<double> gauge_values(const GaugePartials& gp, const std::vect
   return v;
 }
 
-// gauges.csv columns of the solids (issue 13, a contract): for each solid S, S_x, S_y (its
-// reference point, m) and S_fx, S_fy (the fluid's force on it, N per metre of width in 2D); in 3D
-// also S_z and S_fz (N).
+// gauges.csv columns of the solids (issues 13 and 14, a contract), for each solid S, fixed,
+// prescribed or free: S_x, S_y (its reference point, m), S_u, S_v (its velocity, m/s, y upward),
+// S_omega (rad/s, counter-clockwise), S_fx, S_fy (the fluid's force on it, N per metre of width in
+// 2D) and S_torque (the fluid's torque about the reference point, N m per metre in 2D); in 3D also
+// S_z, S_w and S_fz after their axes' neighbours (N, N m; the torque about the z axis).
+// The force and torque are the corrector's (at t^{n+1/2} of the step that ended at the row's time).
 inline std::vector<std::string> solid_gauge_names(const std::vector<io::SolidSpec>& solids, int D) {
   std::vector<std::string> names;
   const char* ax[3] = {"x", "y", "z"};
+  const char* vel[3] = {"u", "v", "w"};
   for (const auto& s : solids) {
     for (int a = 0; a < D; ++a) names.push_back(s.name + "_" + ax[a]);
+    for (int a = 0; a < D; ++a) names.push_back(s.name + "_" + vel[a]);
+    names.push_back(s.name + "_omega");
     for (int a = 0; a < D; ++a) names.push_back(s.name + "_f" + ax[a]);
+    names.push_back(s.name + "_torque");
   }
   return names;
 }
@@ -159,8 +168,12 @@ std::vector<double> solid_gauge_values(const GaugePartials& gp, const Solver<D>&
   std::vector<double> v;
   for (std::size_t k = 0; k < s.solids().size(); ++k) {
     const auto ref = s.solid_reference(k, s.time());
+    const solids::Kinematics& kin = s.solid_kinematics(k);
     for (int a = 0; a < D; ++a) v.push_back(ref[static_cast<std::size_t>(a)]);
+    for (int a = 0; a < D; ++a) v.push_back(kin.u[static_cast<std::size_t>(a)]);
+    v.push_back(kin.omega);
     for (int a = 0; a < D; ++a) v.push_back(gp.solid_f[k * D + static_cast<std::size_t>(a)].value());
+    v.push_back(gp.solid_torque[k].value());
   }
   return v;
 }

@@ -77,7 +77,7 @@ void reduce_partials(GaugePartials& gp, MPI_Comm comm) {
   }
   int size = 1;
   MPI_Comm_size(comm, &size);
-  for (auto* sums : {&gp.num, &gp.den, &gp.solid_f}) {
+  for (auto* sums : {&gp.num, &gp.den, &gp.solid_f, &gp.solid_torque}) {
     std::vector<std::uint64_t> lo(sums->size());
     std::vector<std::int64_t> hi(sums->size());
     for (std::size_t k = 0; k < sums->size(); ++k) {
@@ -369,6 +369,7 @@ class Runner {
     s["density_excursions"] = exc_all;
     s["solid_crossings"] = cross_all;
     s["n_solid_ghosts"] = solver_.n_solid_ghosts();
+    s["body_wall_contacts"] = solver_.body_wall_contacts();  // free bodies stopped at a tank wall (issue 14)
     s["lost_particles"] = lost_all;
     s["snapshots"] = snapshots_;
     s["checkpoints"] = {{"interval", cfg_.checkpoint_interval}, {"written", ckpt_count_}, {"bytes", ckpt_bytes_},
@@ -609,6 +610,7 @@ class Runner {
                      {"schedule", {{"next_gauge", next_gauge}, {"next_snapshot", next_snap}, {"next_checkpoint", next_ckpt},
                                    {"snapshots", snapshots_}, {"last_snapshot_time", last_snap_time_}}},
                      {"xdmf", xd},
+                     {"bodies", bodies_json()},
                      {"decomposition", dec_json}};
         gauges_.flush();
         telemetry_.flush();
@@ -721,6 +723,7 @@ class Runner {
                     rank_ == 0 ? c.at("density_excursions").get<std::uint64_t>() : 0, records);
     // (checkpoints written before solids existed have no solid_crossings)
     solver_.set_solid_crossings(rank_ == 0 ? c.value("solid_crossings", std::uint64_t{0}) : 0);
+    if (m.contains("bodies")) restore_bodies_json(m.at("bodies"));
     snapshots_ = sch.at("snapshots").get<int>();
     last_snap_time_ = sch.at("last_snapshot_time").get<double>();
     if (h.at("same_dir").get<bool>()) last_ckpt_ = r.entry;  // kept as the previous one until the next is complete
@@ -732,6 +735,36 @@ class Runner {
     }
     r.read_time_s = MPI_Wtime() - t0;
     restart_ = std::move(r);
+  }
+
+  // Free bodies' state (issue 14), the same on every rank: per solid [d, u, theta, omega, a, alpha]
+  // (3 + 3 + 1 + 1 + 3 + 1 numbers; JSON numbers round-trip doubles exactly).
+  io::json bodies_json() const {
+    io::json out = io::json::array();
+    for (std::size_t k = 0; k < solver_.body_states().size(); ++k) {
+      const auto& b = solver_.body_states()[k];
+      const auto& r = solver_.body_rates()[k];
+      out.push_back({b.d[0], b.d[1], b.d[2], b.u[0], b.u[1], b.u[2], b.theta, b.omega, r.a[0], r.a[1], r.a[2], r.alpha});
+    }
+    return out;
+  }
+  void restore_bodies_json(const io::json& j) {
+    std::vector<rigid::State> b(j.size());
+    std::vector<rigid::Rates> r(j.size());
+    if (j.size() != solver_.body_states().size()) throw RestartError("the checkpoint's bodies do not match the case's solids");
+    for (std::size_t k = 0; k < j.size(); ++k) {
+      const auto v = j[k].get<std::vector<double>>();
+      if (v.size() != 12) throw RestartError("a checkpoint body record has " + std::to_string(v.size()) + " numbers, not 12");
+      for (std::size_t a = 0; a < 3; ++a) {
+        b[k].d[a] = v[a];
+        b[k].u[a] = v[3 + a];
+        r[k].a[a] = v[8 + a];
+      }
+      b[k].theta = v[6];
+      b[k].omega = v[7];
+      r[k].alpha = v[11];
+    }
+    solver_.restore_bodies(b, r);
   }
 
   // The subdomain bounds the checkpoint was written with, when it had the same grid.

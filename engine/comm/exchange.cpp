@@ -224,6 +224,31 @@ void Exchange<D>::max(double* v, int n) {
   MPI_Allreduce(MPI_IN_PLACE, v, n, MPI_DOUBLE, MPI_MAX, comm_);
 }
 
+template <int D>
+void Exchange<D>::sum(std::vector<ExactSum>& v) {
+  // Each ExactSum as its two 64-bit words, gathered from every rank and added in rank order
+  // (integer addition: the order does not matter, the bits are the same everywhere).
+  CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[phase_reduce]};
+  int size = 1;
+  MPI_Comm_size(comm_, &size);
+  const int n = static_cast<int>(v.size());
+  std::vector<std::int64_t> words(2 * v.size());
+  for (std::size_t k = 0; k < v.size(); ++k) {
+    words[2 * k] = static_cast<std::int64_t>(v[k].lo());
+    words[2 * k + 1] = v[k].hi();
+  }
+  std::vector<std::int64_t> all(words.size() * static_cast<std::size_t>(size));
+  MPI_Allgather(words.data(), 2 * n, MPI_INT64_T, all.data(), 2 * n, MPI_INT64_T, comm_);
+  for (std::size_t k = 0; k < v.size(); ++k) {
+    ExactSum t;
+    for (int r = 0; r < size; ++r) {
+      const std::size_t at = (static_cast<std::size_t>(r) * v.size() + k) * 2;
+      t.add(ExactSum::from_words(static_cast<std::uint64_t>(all[at]), all[at + 1]));
+    }
+    v[k] = t;
+  }
+}
+
 template class Exchange<2>;
 template class Exchange<3>;
 

@@ -25,6 +25,7 @@ class Exchange final : public Communicator<D> {
   void begin_refresh(Solver<D>& s, int group) override;
   void end_refresh(Solver<D>& s) override;
   void max(double* v, int n) override;
+  void sum(std::vector<ExactSum>& v) override;
 
   // New boundaries (the load balancer's), the same on every rank: neighbours are recomputed; the
   // particles move at the next redistribute.

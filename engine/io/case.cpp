@@ -638,6 +638,46 @@ void read_gauges(Reader& r, ObjectReader& root, const Geometry& g, CaseConfig& c
 // ---------------------------------------------------------------------------------------------
 // Solids, the sponge and the dam-break gate (issue 13)
 
+// A free rigid body (issue 14): mass, inertia, initial velocity and omega, and the degrees of
+// freedom held fixed ("constraints": an array of distinct names from "x", "y", "theta" in 2D;
+// "x", "y", "z" in 3D, where a free body translates only). The inertia is required only where
+// the rotation is free.
+void read_free_motion(Reader& r, ObjectReader& motion, const Geometry& g, SolidMotion& m) {
+  const int dim = g.dimension.value_or(2);
+  if (auto v = r.number(motion.required("mass"), kPositive)) m.mass = *v;
+  const Field cf = motion.defaulted("constraints", json::array());
+  std::vector<std::string_view> names{"x", "y"};
+  names.push_back(dim == 3 ? "z" : "theta");
+  if (const json* c = r.array(cf, dim == 3 ? "an array of the fixed degrees of freedom from \"x\", \"y\", \"z\""
+                                           : "an array of the fixed degrees of freedom from \"x\", \"y\", \"theta\"")) {
+    for (std::size_t i = 0; i < c->size(); ++i) {
+      const Field e{&(*c)[i], child_path(cf.path, i), true};
+      const auto name = dim == 3 ? r.choice(e, {"x", "y", "z"}) : r.choice(e, {"x", "y", "theta"});
+      if (!name) continue;
+      bool* slot = *name == "theta" ? &m.fixed_rotation : &m.fixed_axis[*name == "x" ? 0 : *name == "y" ? 1 : 2];
+      if (*slot) r.fail(e.path, "degree of freedom " + in_quotes(*name) + " is listed twice");
+      *slot = true;
+    }
+  }
+  if (dim == 3) m.fixed_rotation = true;  // 3D free bodies translate only (README)
+  const Field inf = m.fixed_rotation ? motion.optional("inertia") : motion.required("inertia");
+  if (inf.value || inf.required)
+    if (auto v = r.number(inf, kPositive)) m.inertia = *v;
+  if (auto v = r.vector(motion.defaulted("velocity", dim == 3 ? json{0, 0, 0} : json{0, 0}), dim)) m.velocity = *v;
+  const Field of = motion.defaulted("omega", 0.0);
+  if (auto v = r.number(of)) {
+    m.omega = *v;
+    if (m.omega != 0 && m.fixed_rotation)
+      r.fail(of.path, dim == 3 ? std::string("expected 0 (a 3D free body translates only), got ") + format_number(*v)
+                               : "expected 0 (\"theta\" is constrained), got " + format_number(*v));
+  }
+  for (int a = 0; a < dim; ++a)
+    if (m.fixed_axis[static_cast<std::size_t>(a)] && m.velocity[static_cast<std::size_t>(a)] != 0)
+      r.fail(child_path(motion.path() + "/velocity", static_cast<std::size_t>(a)),
+             std::string("expected 0 (\"") + kAxisNames[a] + "\" is constrained), got " +
+                 format_number(m.velocity[static_cast<std::size_t>(a)]));
+}
+
 // A solid's motion. Absent or {"kind": "fixed"}: fixed.
 void read_motion(Reader& r, ObjectReader& solid, const Geometry& g, SolidMotion& m) {
   const Field f = solid.optional("motion");
@@ -646,7 +686,7 @@ void read_motion(Reader& r, ObjectReader& solid, const Geometry& g, SolidMotion&
     return;
   }
   ObjectReader motion(r, f, solid.resolved("motion"), "an object {\"kind\", ...}");
-  const auto kind = r.choice(motion.defaulted("kind", "fixed"), {"fixed", "piston", "piston_focused", "lift", "table"});
+  const auto kind = r.choice(motion.defaulted("kind", "fixed"), {"fixed", "piston", "piston_focused", "lift", "table", "free"});
   if (!kind) {
     motion.accept_remaining_keys();
     return;
@@ -715,6 +755,8 @@ void read_motion(Reader& r, ObjectReader& solid, const Geometry& g, SolidMotion&
         if (auto v = r.number({&(*arr)[i], child_path(af.path, i), true})) m.disp[static_cast<std::size_t>(a)].push_back(*v);
     }
     if (!any) r.fail(motion.path(), std::string("a \"table\" motion needs at least one of \"x\", \"y\"") + (dim == 3 ? ", \"z\"" : ""));
+  } else if (*kind == "free") {
+    read_free_motion(r, motion, g, m);
   }
 }
 
@@ -794,7 +836,7 @@ bool read_solid_box(Reader& r, ObjectReader& solid, const Geometry& g, SolidSpec
   return true;
 }
 
-// Solid names become gauges.csv columns S_x, S_y, S_fx, S_fy: gauge-name characters, unique, and
+// Solid names become gauges.csv columns S_x, S_y, S_u, S_v, S_omega, S_fx, S_fy, S_torque: gauge-name characters, unique, and
 // no clash with a gauge's column.
 void check_solid_name(Reader& r, const std::string& path, const std::string& name, const CaseConfig& cfg,
                       std::vector<std::pair<std::string, std::string>>& seen) {
@@ -806,7 +848,7 @@ void check_solid_name(Reader& r, const std::string& path, const std::string& nam
     if (n == name) r.fail(path, "duplicate solid name " + in_quotes(name) + " (also at " + p + ")");
   seen.emplace_back(name, path);
   for (const auto& gauge : cfg.gauges)
-    for (const char* suffix : {"_x", "_y", "_z", "_fx", "_fy", "_fz"})
+    for (const char* suffix : {"_x", "_y", "_z", "_u", "_v", "_w", "_omega", "_fx", "_fy", "_fz", "_torque"})
       if (gauge.name == name + suffix)
         r.fail(path, "solid " + in_quotes(name) + " would add the gauges.csv column " + in_quotes(gauge.name) +
                          ", which a gauge already has");

@@ -53,6 +53,7 @@ struct GaugeSpec {
 // "piston_focused" (a focused group), "lift" (vertical translation at a speed from a start time),
 // "table" (displacement of the solid from its rest position against time, linear interpolation).
 // Pistons move along +x (towards the fluid), a lift along +y. The waves module owns the piston laws.
+// "free" (issue 14): not prescribed; the body's own equations of motion (physics/rigid_body.hpp).
 struct SolidMotion {
   std::string kind = "fixed";
   // piston: height H, period T, depth d, ramp (periods); piston_focused: amplitude, f_min, f_max,
@@ -65,6 +66,14 @@ struct SolidMotion {
   // table: times (s, increasing) and the displacement along each axis (m); absent axes are 0
   std::vector<double> t;
   std::array<std::vector<double>, 3> disp;
+  // free (issue 14): a rigid body moved by the fluid's force on its ghosts and by gravity. mass
+  // (kg per metre in 2D, kg in 3D), inertia about the reference point (kg m²/m, 2D), initial
+  // velocity (m/s) and angular velocity omega (rad/s, counter-clockwise). constraints: the degrees
+  // of freedom held fixed, from "x", "y", "theta" (2D) or "x", "y", "z" (3D: translation only).
+  double mass = 0, inertia = 0, omega = 0;
+  std::array<double, 3> velocity{0, 0, 0};
+  std::array<bool, 3> fixed_axis{false, false, false};
+  bool fixed_rotation = false;
 };
 
 // A solid body filled with ghost particles (issue 13): a polygon in 2D (counter-clockwise after

@@ -261,6 +261,70 @@ inline std::vector<Site> solid_sites(const io::SolidSpec& s, int D, double dx, d
   return out;
 }
 
+// A rigid placement (issue 14): rest point p goes to c0 + d + R(theta) (p - c0), c0 the rest
+// reference point. theta = 0 is the plain translation p + d (the prescribed motions' arithmetic).
+struct Placement {
+  V3 c0{0, 0, 0}, d{0, 0, 0};
+  double theta = 0, cos_t = 1, sin_t = 0;
+  Placement() = default;
+  Placement(const V3& c, const V3& disp, double th) : c0(c), d(disp), theta(th), cos_t(std::cos(th)), sin_t(std::sin(th)) {}
+  bool rotated() const { return theta != 0; }
+  // rest -> placed, for a point and for a direction
+  template <class P>
+  void point(const P& p, P& out, int D) const {
+    if (!rotated()) {
+      for (int a = 0; a < D; ++a) out[a] = p[a] + d[a];
+      return;
+    }
+    const double rx = p[0] - c0[0], ry = p[1] - c0[1];
+    out[0] = c0[0] + d[0] + (cos_t * rx - sin_t * ry);
+    out[1] = c0[1] + d[1] + (sin_t * rx + cos_t * ry);
+    for (int a = 2; a < D; ++a) out[a] = p[a] + d[a];
+  }
+  template <class P>
+  void direction(const P& v, P& out, int D) const {
+    for (int a = 0; a < D; ++a) out[a] = v[a];
+    if (!rotated()) return;
+    out[0] = cos_t * v[0] - sin_t * v[1];
+    out[1] = sin_t * v[0] + cos_t * v[1];
+  }
+  // placed -> rest
+  template <class P>
+  void inverse_point(const P& p, P& out, int D) const {
+    if (!rotated()) {
+      for (int a = 0; a < D; ++a) out[a] = p[a] - d[a];
+      return;
+    }
+    const double rx = p[0] - c0[0] - d[0], ry = p[1] - c0[1] - d[1];
+    out[0] = c0[0] + (cos_t * rx + sin_t * ry);
+    out[1] = c0[1] + (-sin_t * rx + cos_t * ry);
+    for (int a = 2; a < D; ++a) out[a] = p[a] - d[a];
+  }
+};
+
+// The bounding box of a solid with a placement.
+inline io::Box placed_bounds(const io::SolidSpec& s, int D, const Placement& pl) {
+  io::Box b = bounds(s, D);
+  if (!pl.rotated() || s.is_box) {
+    for (int a = 0; a < D; ++a) {
+      b.min[a] += pl.d[a];
+      b.max[a] += pl.d[a];
+    }
+    return b;
+  }
+  b.min = {INFINITY, INFINITY, 0};
+  b.max = {-INFINITY, -INFINITY, 0};
+  for (const auto& v : s.vertices) {
+    P2 q{};
+    pl.point(v, q, 2);
+    for (int a = 0; a < 2; ++a) {
+      b.min[a] = std::min(b.min[a], q[a]);
+      b.max[a] = std::max(b.max[a], q[a]);
+    }
+  }
+  return b;
+}
+
 // Whether a point lies inside a solid displaced by `d` (the crossing test).
 inline bool inside_solid(const io::SolidSpec& s, int D, const double* p, const V3& d) {
   if (s.is_box) {

@@ -11,18 +11,24 @@
 namespace sph::solids {
 
 // Displacement from the rest position (m), velocity (m/s) and acceleration (m/s²) of a solid at t.
+// A free body (issue 14) also rotates about its reference point: theta (rad, counter-clockwise),
+// omega (rad/s), alpha (rad/s²); 0 for every prescribed motion.
 struct Kinematics {
   std::array<double, 3> d{};
   std::array<double, 3> u{};
   std::array<double, 3> a{};
+  double theta = 0, omega = 0, alpha = 0;
 };
 
 // fixed: at rest. piston / piston_focused: waves::piston_motion along +x (the acceleration by a
 // central difference of the velocity over 1e-4 s). lift: along +y at `speed` from `start`. table:
-// linear interpolation (the velocity of the segment, no acceleration).
+// linear interpolation (the velocity of the segment, no acceleration). free: not a time law
+// (the solver's rigid-body state gives it); at rest here.
 Kinematics evaluate(const io::SolidMotion& m, double t);
 
 // Whether a motion ever moves the solid.
 inline bool moves(const io::SolidMotion& m) { return m.kind != "fixed"; }
+// Whether the fluid moves it (a rigid body, physics/rigid_body.hpp) rather than a time law.
+inline bool is_free(const io::SolidMotion& m) { return m.kind == "free"; }
 
 }  // namespace sph::solids

@@ -800,6 +800,7 @@ double Solver<D>::step() {
 
   // Predictor: half step with the rates at t^n.
   compute_rates(false);
+  if (has_free_) advance_bodies(dt, false);  // free bodies to t^{n+1/2} (solver_solids.cpp)
   double disp2 = 0;
   std::uint32_t fastest = 0;
   for (const std::uint32_t i : fluid_idx_) {
@@ -825,6 +826,7 @@ double Solver<D>::step() {
 
   // Corrector: rates at t^{n+1/2}; φ^{n+1} = φ^n + dt F^{n+1/2}, r^{n+1} = r^n + dt u^{n+1/2}.
   compute_rates(p_.shifting);
+  if (has_free_) advance_bodies(dt, true);  // free bodies to t^{n+1}
   const double shift_coef = -shift_A * p_.h * dt;  // times |u_i|: Lind et al. 2012, Khayyer et al. 2017
   const double shift_max = 0.2 * p_.dx;
   for (const std::uint32_t i : fluid_idx_) {

@@ -13,6 +13,7 @@
 #include "core/exact_sum.hpp"
 #include "core/kernel.hpp"
 #include "io/case.hpp"
+#include "physics/rigid_body.hpp"
 #include "physics/solids.hpp"
 
 namespace sph {
@@ -75,6 +76,8 @@ class Communicator {
   }
   // Global maxima of n values, in place (for dt: the speed and the acceleration).
   virtual void max(double* v, int n) = 0;
+  // Global sums of exact sums, in place (the fluid's force and torque on the free bodies).
+  virtual void sum(std::vector<ExactSum>& v) = 0;
 };
 
 template <int D>
@@ -172,6 +175,18 @@ class Solver {
   std::uint64_t solid_crossings() const { return solid_crossings_; }
   void set_solid_crossings(std::uint64_t n) { solid_crossings_ = n; }
   std::size_t n_solid_ghosts() const { return n_ghost_ - first_solid_ghost_; }
+  // This rank's share of the fluid's torque on each solid about its reference point at the stage
+  // (z component, N m per metre in 2D), summed like solid_force().
+  const std::vector<ExactSum>& solid_torque() const { return torque_; }
+  // Kinematics of solid s at the current time (its rigid-body state for a free body, issue 14).
+  const solids::Kinematics& solid_kinematics(std::size_t s) const { return kin_[s]; }
+  // Steps in which a free body would have passed through a tank wall: it was stopped at the wall
+  // (its velocity into the wall set to 0), and counted (summary body_wall_contacts).
+  std::uint64_t body_wall_contacts() const { return body_wall_contacts_; }
+  // Free bodies' state (checkpoint/restart).
+  const std::vector<rigid::State>& body_states() const { return body_; }
+  void restore_bodies(const std::vector<rigid::State>& b, const std::vector<rigid::Rates>& r);
+  const std::vector<rigid::Rates>& body_rates() const { return body_rates_; }
   std::size_t lost() const { return lost_; }
   const io::Box& tank() const { return tank_; }
   bool open_top() const { return open_top_; }
@@ -234,6 +249,10 @@ class Solver {
   [[gnu::noinline]] void apply_sponge(double dt);
   [[gnu::noinline]] void index_solid_ghosts();
   [[gnu::noinline]] double solid_speed2() const;
+  // Free bodies (issue 14): the global force and torque of the last force pass, then the
+  // predictor's half step (corrector = false) or the corrector's full step from the step's start.
+  [[gnu::noinline]] void advance_bodies(double dt, bool corrector);
+  [[gnu::noinline]] void stop_bodies_at_walls();
   void build_solid_ghosts(int layers);
   bool covers_fluid(const double* block_min, const long* i) const;  // fluid lattice point i of a block
   bool near_solid(const double* record) const;  // fluid that serves solid ghosts' nodes (halo)
@@ -299,6 +318,12 @@ class Solver {
   std::vector<std::int32_t> solid_of_;     // per local particle: its solid, -1 if none
   std::vector<std::uint32_t> solid_local_;  // local solid ghosts (owned and halo) of the last sort
   std::vector<ExactSum> force_;             // see solid_force()
+  std::vector<ExactSum> torque_;            // see solid_torque()
+  std::vector<std::array<double, 3>> stage_ref_;  // per solid: reference point at the stage (torque arm)
+  bool has_free_ = false;                         // a free body among the solids
+  std::vector<rigid::State> body_, body0_;        // per solid: state now, at the step's start
+  std::vector<rigid::Rates> body_rates_;          // per solid: rates of the last stage
+  std::uint64_t body_wall_contacts_ = 0;
   std::uint64_t solid_crossings_ = 0;
   io::SpongeSpec sponge_;
 };

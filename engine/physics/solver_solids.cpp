@@ -52,7 +52,11 @@ void Solver<D>::force_pass_solids() {
   const double* NR = nbr_r_.data();
   const double* M = mass_.data();
   const std::int32_t* SO = Solids ? solid_of_.data() : nullptr;
-  if constexpr (Solids) force_.assign(solids_.size() * D, ExactSum{});
+  if constexpr (Solids) {
+    force_.assign(solids_.size() * D, ExactSum{});
+    torque_.assign(solids_.size(), ExactSum{});
+  }
+  const std::array<double, 3>* REF = stage_ref_.data();
   for (std::size_t k = 0; k < n; ++k) {
     if (nbr_off_[k] == nbr_off_[k + 1]) continue;
     double ak[NF];
@@ -101,14 +105,20 @@ void Solver<D>::force_pass_solids() {
         // the fluid particle of the pair (Newton's third law), pair by pair, summed exactly. A
         // pair with a ghost is kept only on the rank that owns its fluid particle, so each pair
         // counts once over the ranks.
+        // The torque about the solid's reference point at the stage: the pair force applied at
+        // the ghost, (x_g - c) × f (z component).
         if (SO[j] >= 0) {  // k fluid, j ghost: the force on k is m_k (cpk / ρ_k + cvk) r_kj
           const double c = -(Vol[k] * cpk + M[k] * cvk);
-          ExactSum* f = &force_[static_cast<std::size_t>(SO[j]) * D];
+          const auto so = static_cast<std::size_t>(SO[j]);
+          ExactSum* f = &force_[so * D];
           for (int a = 0; a < D; ++a) f[a].add(c * r[a]);
+          torque_[so].add((X[0][j] - REF[so][0]) * (c * r[1]) - (X[1][j] - REF[so][1]) * (c * r[0]));
         } else if (SO[k] >= 0) {  // k ghost, j fluid: the force on j is -m_j (cpj / ρ_j + cvj) r_kj
           const double c = Vol[j] * cpj + M[j] * cvj;
-          ExactSum* f = &force_[static_cast<std::size_t>(SO[k]) * D];
+          const auto so = static_cast<std::size_t>(SO[k]);
+          ExactSum* f = &force_[so * D];
           for (int a = 0; a < D; ++a) f[a].add(c * r[a]);
+          torque_[so].add((xk[0] - REF[so][0]) * (c * r[1]) - (xk[1] - REF[so][1]) * (c * r[0]));
         }
       }
       for (int a = 0; a < D; ++a) {
@@ -175,6 +185,16 @@ void Solver<D>::build_solid_ghosts(int layers) {
   }
   kin_.resize(solids_.size());
   force_.assign(solids_.size() * D, ExactSum{});
+  torque_.assign(solids_.size(), ExactSum{});
+  stage_ref_ = solid_ref0_;
+  body_.assign(solids_.size(), rigid::State{});
+  body_rates_.assign(solids_.size(), rigid::Rates{});
+  for (std::size_t s = 0; s < solids_.size(); ++s)
+    if (solids::is_free(solids_[s].motion)) {
+      has_free_ = true;
+      body_[s] = rigid::initial_state(solids_[s].motion);
+    }
+  body0_ = body_;
 }
 
 template <int D>
@@ -193,10 +213,9 @@ bool Solver<D>::near_solid(const double* rec) const {
   // the Verlet radius) serves its ghosts' nodes.
   const double solid_reach = 2.0 * wall_layers_ * p_.dx + rv;
   for (std::size_t s = 0; s < solids_.size(); ++s) {
-    const io::Box b = geom::bounds(solids_[s], D);
+    const io::Box b = geom::placed_bounds(solids_[s], D, geom::Placement(solid_ref0_[s], kin_[s].d, kin_[s].theta));
     bool near = true;
-    for (int a = 0; a < D; ++a)
-      near = near && rec[a] > b.min[a] + kin_[s].d[a] - solid_reach && rec[a] < b.max[a] + kin_[s].d[a] + solid_reach;
+    for (int a = 0; a < D; ++a) near = near && rec[a] > b.min[a] - solid_reach && rec[a] < b.max[a] + solid_reach;
     if (near) return true;
   }
   return false;
@@ -211,6 +230,9 @@ void Solver<D>::ghost_pass_solids() {
   const double inv_h = 1.0 / p_.h;
   const double c2 = p_.c0 * p_.c0;
   const double* M = mass_.data();
+  std::vector<geom::Placement> placed;  // per solid: its rotation (free bodies, issue 14)
+  for (std::size_t s = 0; s < solids_.size(); ++s)
+    placed.emplace_back(solid_ref0_[s], kin_[s].d, kin_[s].theta);
   for (std::size_t q = 0; q < ghost_active_.size(); ++q) {
     const std::uint32_t g = ghost_active_[q];
     const GhostNode<D>& gn = ghosts_[static_cast<std::size_t>(ghost_ref_[g])];
@@ -270,9 +292,28 @@ void Solver<D>::ghost_pass_solids() {
     }
     // Pressure: the node's value plus the hydrostatic increment to the ghost (Marrone 2011),
     // i.e. ∂p/∂n = ρ g·n at the wall; at a moving solid ∂p/∂n = ρ (g - a_wall)·n.
-    const solids::Kinematics* kin = sref >= 0 ? &kin_[sg_solid_[static_cast<std::size_t>(sref)]] : nullptr;
+    const std::size_t sid = sref >= 0 ? sg_solid_[static_cast<std::size_t>(sref)] : 0;
+    const solids::Kinematics* kin = sref >= 0 ? &kin_[sid] : nullptr;
+    // A rotating body's wall moves with u + ω × r and accelerates with a + α × r - ω² r at the
+    // ghost, r = x_g - c (c the reference point at the stage).
+    const bool spins = kin && (kin->omega != 0 || kin->alpha != 0 || kin->theta != 0);
+    std::array<double, D> u_wall{}, a_wall{};
+    if (kin) {
+      for (int a = 0; a < D; ++a) {
+        u_wall[a] = kin->u[a];
+        a_wall[a] = kin->a[a];
+      }
+      if (spins) {
+        const double rx = x_[0][g] - stage_ref_[sid][0], ry = x_[1][g] - stage_ref_[sid][1];
+        const double w2 = kin->omega * kin->omega;
+        u_wall[0] -= kin->omega * ry;
+        u_wall[1] += kin->omega * rx;
+        a_wall[0] += -kin->alpha * ry - w2 * rx;
+        a_wall[1] += kin->alpha * rx - w2 * ry;
+      }
+    }
     double dp = 0;
-    for (int a = 0; a < D; ++a) dp += (p_.gravity[a] - (kin ? kin->a[a] : 0.0)) * (x_[a][g] - gn.node[a]);
+    for (int a = 0; a < D; ++a) dp += (p_.gravity[a] - (kin ? a_wall[a] : 0.0)) * (x_[a][g] - gn.node[a]);
     // No tension at a wall: a ghost never pulls fluid toward it. A splash or a thin film on the
     // wall has p < 0 at its node; mirrored into the ghost, that suction drew film particles
     // through the wall and drove them faster than c0 (measured: the 3D dam break's run-up).
@@ -285,15 +326,16 @@ void Solver<D>::ghost_pass_solids() {
       // The wall's velocity imposed: free slip mirrors the normal component of the velocity
       // relative to the wall, u_g = u_n - 2 ((u_n - u_w)·n) n; no slip u_g = 2 u_w - u_n. A dry
       // node moves with the wall.
-      const auto& nrm = sg_normal_[static_cast<std::size_t>(sref)];
+      std::array<double, D> nrm = sg_normal_[static_cast<std::size_t>(sref)];
+      if (spins) placed[sid].direction(sg_normal_[static_cast<std::size_t>(sref)], nrm, D);
       if (count == 0)
-        for (int a = 0; a < D; ++a) u_n[a] = kin->u[a];
+        for (int a = 0; a < D; ++a) u_n[a] = u_wall[a];
       double un = 0;
-      for (int a = 0; a < D; ++a) un += (u_n[a] - kin->u[a]) * nrm[a];
-      const bool ns = solids_[sg_solid_[static_cast<std::size_t>(sref)]].no_slip;
+      for (int a = 0; a < D; ++a) un += (u_n[a] - u_wall[a]) * nrm[a];
+      const bool ns = solids_[sid].no_slip;
       for (int a = 0; a < D; ++a) {
         grad_[a][g] = grad_n[a];
-        u_[a][g] = ns ? 2 * kin->u[a] - u_n[a] : u_n[a] - 2 * un * nrm[a];
+        u_[a][g] = ns ? 2 * u_wall[a] - u_n[a] : u_n[a] - 2 * un * nrm[a];
       }
       continue;
     }
@@ -310,7 +352,29 @@ double Solver<D>::solid_speed2() const {
   // A moving solid's speed enters the acoustic CFL bound like the fluid's: at the step's start and
   // at the end of the longest step the bound allows.
   double umax2 = 0;
-  for (const auto& sp : solids_) {
+  const double dt_max = p_.cfl * p_.h / p_.c0;
+  for (std::size_t s = 0; s < solids_.size(); ++s) {
+    const auto& sp = solids_[s];
+    if (solids::is_free(sp.motion)) {
+      // A free body: the fastest point of it now (|u| + |ω| R, R its reach from the reference
+      // point) and what its last rates add over the longest step.
+      const io::Box b = geom::bounds(sp, D);
+      double R2 = 0;
+      for (int a = 0; a < D; ++a) {
+        const double e = std::max(std::abs(b.min[a] - solid_ref0_[s][a]), std::abs(b.max[a] - solid_ref0_[s][a]));
+        R2 += e * e;
+      }
+      const double R = std::sqrt(R2);
+      double u2 = 0, a2 = 0;
+      for (int a = 0; a < D; ++a) {
+        u2 += body_[s].u[a] * body_[s].u[a];
+        a2 += body_rates_[s].a[a] * body_rates_[s].a[a];
+      }
+      const double v = std::sqrt(u2) + std::abs(body_[s].omega) * R +
+                       (std::sqrt(a2) + std::abs(body_rates_[s].alpha) * R) * dt_max;
+      umax2 = std::max(umax2, v * v);
+      continue;
+    }
     if (!solids::moves(sp.motion)) continue;
     for (const double t : {t_, t_ + p_.cfl * p_.h / p_.c0}) {
       const solids::Kinematics k = solids::evaluate(sp.motion, t);
@@ -336,12 +400,27 @@ void Solver<D>::index_solid_ghosts() {
 
 template <int D>
 void Solver<D>::place_solids(double t, bool all) {
-  for (std::size_t s = 0; s < solids_.size(); ++s) kin_[s] = solids::evaluate(solids_[s].motion, t);
+  std::vector<geom::Placement> placed;
+  for (std::size_t s = 0; s < solids_.size(); ++s) {
+    // A free body's kinematics are its rigid-body state (set by advance_bodies for this stage).
+    kin_[s] = solids::is_free(solids_[s].motion) ? rigid::kinematics(body_[s], body_rates_[s])
+                                                 : solids::evaluate(solids_[s].motion, t);
+    for (int a = 0; a < D; ++a) stage_ref_[s][a] = solid_ref0_[s][a] + kin_[s].d[a];
+    placed.emplace_back(solid_ref0_[s], kin_[s].d, kin_[s].theta);
+  }
   auto place = [&](std::size_t i) {
     const std::size_t gref = static_cast<std::size_t>(ghost_ref_[i]);
     const std::size_t q = gref - first_solid_ghost_;
-    const auto& d = kin_[sg_solid_[q]].d;
+    const geom::Placement& pl = placed[sg_solid_[q]];
     GhostNode<D>& gn = ghosts_[gref];
+    if (pl.rotated()) {
+      std::array<double, D> xp{};
+      pl.point(sg_pos0_[q], xp, D);
+      pl.point(sg_node0_[q], gn.node, D);
+      for (int a = 0; a < D; ++a) x_[a][i] = xp[a];
+      return;
+    }
+    const auto& d = kin_[sg_solid_[q]].d;
     for (int a = 0; a < D; ++a) {
       x_[a][i] = sg_pos0_[q][a] + d[a];
       gn.node[a] = sg_node0_[q][a] + d[a];
@@ -363,32 +442,49 @@ void Solver<D>::keep_outside_solids() {
   // velocity relative to the solid's turned outward, and counted (summary solid_crossings).
   for (std::size_t s = 0; s < solids_.size(); ++s) {
     const io::SolidSpec& sp = solids_[s];
-    const io::Box b = geom::bounds(sp, D);
     const auto& k = kin_[s];
+    const geom::Placement pl(solid_ref0_[s], k.d, k.theta);
+    const io::Box b = geom::placed_bounds(sp, D, pl);
     for (const std::uint32_t i : fluid_idx_) {
       double p[D];
       bool in_box = true;
       for (int a = 0; a < D; ++a) {
         p[a] = x_[a][i];
-        in_box = in_box && p[a] > b.min[a] + k.d[a] && p[a] < b.max[a] + k.d[a];
+        in_box = in_box && p[a] > b.min[a] && p[a] < b.max[a];
       }
-      if (!in_box || !geom::inside_solid(sp, D, p, k.d)) continue;
+      if (!in_box) continue;
+      double q[D];  // the point in the solid's rest frame
+      pl.inverse_point(p, q, D);
+      if (!geom::inside_solid(sp, D, q, geom::V3{0, 0, 0})) continue;
       ++solid_crossings_;
       geom::Nearest nr;
       if (sp.is_box) {
-        geom::V3 q{0, 0, 0};
-        for (int a = 0; a < D; ++a) q[a] = p[a] - k.d[a];
-        nr = geom::nearest_box(sp.box, D, q, 0);
+        geom::V3 qb{0, 0, 0};
+        for (int a = 0; a < D; ++a) qb[a] = q[a];
+        nr = geom::nearest_box(sp.box, D, qb, 0);
       } else {
-        nr = geom::nearest_polygon(sp.vertices, {p[0] - k.d[0], p[1] - k.d[1]}, 0);
+        nr = geom::nearest_polygon(sp.vertices, {q[0], q[1]}, 0);
+      }
+      double out[D], nrm[D], node[D], n0[D];
+      for (int a = 0; a < D; ++a) {
+        node[a] = nr.node[a];
+        n0[a] = nr.normal[a];
+      }
+      pl.point(node, out, D);
+      pl.direction(n0, nrm, D);
+      double uw[D];  // the wall's velocity where the particle is put back
+      for (int a = 0; a < D; ++a) uw[a] = k.u[a];
+      if (pl.rotated() || k.omega != 0) {
+        uw[0] -= k.omega * (out[1] - stage_ref_[s][1]);
+        uw[1] += k.omega * (out[0] - stage_ref_[s][0]);
       }
       double un = 0;
       for (int a = 0; a < D; ++a) {
-        x_[a][i] = nr.node[a] + k.d[a];
-        un += (u_[a][i] - k.u[a]) * nr.normal[a];
+        x_[a][i] = out[a];
+        un += (u_[a][i] - uw[a]) * nrm[a];
       }
       if (un < 0)
-        for (int a = 0; a < D; ++a) u_[a][i] -= 2 * un * nr.normal[a];
+        for (int a = 0; a < D; ++a) u_[a][i] -= 2 * un * nrm[a];
     }
   }
 }
@@ -408,11 +504,86 @@ void Solver<D>::apply_sponge(double dt) {
 
 template <int D>
 std::array<double, 3> Solver<D>::solid_reference(std::size_t s, double t) const {
-  const solids::Kinematics k = solids::evaluate(solids_[s].motion, t);
+  const solids::Kinematics k = solids::is_free(solids_[s].motion) ? rigid::kinematics(body_[s], body_rates_[s])
+                                                                  : solids::evaluate(solids_[s].motion, t);
   std::array<double, 3> r = solid_ref0_[s];
   for (int a = 0; a < D; ++a) r[a] += k.d[a];
   return r;
 }
+
+template <int D>
+void Solver<D>::advance_bodies(double dt, bool corrector) {
+  // The fluid's force and torque on each free body, summed over the ranks (exact: the same bits
+  // on every rank and for every decomposition), then the body's stage of the predictor-corrector.
+  std::vector<ExactSum> sums;
+  for (std::size_t s = 0; s < solids_.size(); ++s) {
+    if (!solids::is_free(solids_[s].motion)) continue;
+    for (int a = 0; a < D; ++a) sums.push_back(force_[s * D + static_cast<std::size_t>(a)]);
+    sums.push_back(torque_[s]);
+  }
+  if (comm_) comm_->sum(sums);
+  std::size_t at = 0;
+  for (std::size_t s = 0; s < solids_.size(); ++s) {
+    const io::SolidMotion& m = solids_[s].motion;
+    if (!solids::is_free(m)) continue;
+    std::array<double, 3> f{0, 0, 0};
+    for (int a = 0; a < D; ++a) f[static_cast<std::size_t>(a)] = sums[at++].value();
+    const double tau = sums[at++].value();
+    const rigid::Rates r = rigid::rates(m, D, f, tau, p_.gravity);
+    body_rates_[s] = r;
+    if (!corrector) {
+      body0_[s] = body_[s];
+      body_[s] = rigid::predictor(body0_[s], r, dt, D);
+    } else {
+      body_[s] = rigid::corrector(body0_[s], r, dt, D);
+    }
+  }
+  stop_bodies_at_walls();
+}
+
+template <int D>
+void Solver<D>::stop_bodies_at_walls() {
+  // A free body that would pass through a tank wall is put back against it, its velocity into
+  // the wall set to 0, and counted: reported (summary body_wall_contacts), never a NaN. The same
+  // arithmetic on every rank (the state is global).
+  for (std::size_t s = 0; s < solids_.size(); ++s) {
+    if (!solids::is_free(solids_[s].motion)) continue;
+    rigid::State& b = body_[s];
+    const io::Box bb = geom::placed_bounds(solids_[s], D, geom::Placement(solid_ref0_[s], b.d, b.theta));
+    bool hit = false;
+    for (int a = 0; a < D; ++a) {
+      const auto k = static_cast<std::size_t>(a);
+      if (bb.min[k] < tank_.min[k]) {
+        b.d[k] += tank_.min[k] - bb.min[k];
+        b.u[k] = std::max(b.u[k], 0.0);
+        hit = true;
+      } else if (bb.max[k] > tank_.max[k] && !(open_top_ && a == 1)) {
+        b.d[k] -= bb.max[k] - tank_.max[k];
+        b.u[k] = std::min(b.u[k], 0.0);
+        hit = true;
+      }
+    }
+    if (hit) {
+      b.omega = 0;  // no contact torque is modelled: the body stops turning against the wall
+      ++body_wall_contacts_;
+    }
+  }
+}
+
+template <int D>
+void Solver<D>::restore_bodies(const std::vector<rigid::State>& b, const std::vector<rigid::Rates>& r) {
+  body_ = b;
+  body0_ = b;
+  body_rates_ = r;
+  place_solids(t_, true);
+}
+
+template void Solver<2>::advance_bodies(double, bool);
+template void Solver<3>::advance_bodies(double, bool);
+template void Solver<2>::stop_bodies_at_walls();
+template void Solver<3>::stop_bodies_at_walls();
+template void Solver<2>::restore_bodies(const std::vector<rigid::State>&, const std::vector<rigid::Rates>&);
+template void Solver<3>::restore_bodies(const std::vector<rigid::State>&, const std::vector<rigid::Rates>&);
 
 template void Solver<2>::force_pass_solids<false, false>();
 template void Solver<2>::force_pass_solids<false, true>();
