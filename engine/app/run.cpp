@@ -330,6 +330,8 @@ class Runner {
     MPI_Reduce(&exc, &exc_all, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, 0, MPI_COMM_WORLD);
     unsigned long long cross = solver_.solid_crossings(), cross_all = 0;
     MPI_Reduce(&cross, &cross_all, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, 0, MPI_COMM_WORLD);
+    unsigned long long reverts = solver_.solid_shift_reverts(), reverts_all = 0;
+    MPI_Reduce(&reverts, &reverts_all, 1, MPI_UNSIGNED_LONG_LONG, MPI_SUM, 0, MPI_COMM_WORLD);
     // Telemetry cost: the largest time and the largest share of any rank's step time.
     double tel_max[2] = {0, 0};
     {
@@ -369,6 +371,7 @@ class Runner {
     s["density_excursions"] = exc_all;
     s["solid_crossings"] = cross_all;
     s["n_solid_ghosts"] = solver_.n_solid_ghosts();
+    s["solid_shift_reverts"] = reverts_all;  // shifts into a solid, undone (issue 14)
     s["body_wall_contacts"] = solver_.body_wall_contacts();  // free bodies stopped at a tank wall (issue 14)
     s["lost_particles"] = lost_all;
     s["snapshots"] = snapshots_;

@@ -866,7 +866,7 @@ double Solver<D>::step() {
   t_ += dt;
   if (!solids_.empty()) {
     place_solids(t_, false);  // where the next step's migration and the outputs find them
-    keep_outside_solids();
+    keep_outside_solids(dt);
   }
   ++steps_;
   return dt;

@@ -174,6 +174,8 @@ class Solver {
   // this rank's count over the run.
   std::uint64_t solid_crossings() const { return solid_crossings_; }
   void set_solid_crossings(std::uint64_t n) { solid_crossings_ = n; }
+  // Shifts that would have put a fluid particle inside a solid, undone (see keep_outside_solids).
+  std::uint64_t solid_shift_reverts() const { return solid_shift_reverts_; }
   std::size_t n_solid_ghosts() const { return n_ghost_ - first_solid_ghost_; }
   // This rank's share of the fluid's torque on each solid about its reference point at the stage
   // (z component, N m per metre in 2D), summed like solid_force().
@@ -245,7 +247,7 @@ class Solver {
   // solids existed (with -march=native, code added to a function can change which products GCC
   // contracts into FMAs there, and so the bits of the walls' results).
   [[gnu::noinline]] void place_solids(double t, bool all);
-  [[gnu::noinline]] void keep_outside_solids();
+  [[gnu::noinline]] void keep_outside_solids(double dt);
   [[gnu::noinline]] void apply_sponge(double dt);
   [[gnu::noinline]] void index_solid_ghosts();
   [[gnu::noinline]] double solid_speed2() const;
@@ -324,6 +326,7 @@ class Solver {
   std::vector<rigid::State> body_, body0_;        // per solid: state now, at the step's start
   std::vector<rigid::Rates> body_rates_;          // per solid: rates of the last stage
   std::uint64_t body_wall_contacts_ = 0;
+  std::uint64_t solid_shift_reverts_ = 0;
   std::uint64_t solid_crossings_ = 0;
   io::SpongeSpec sponge_;
 };

@@ -436,7 +436,7 @@ void Solver<D>::place_solids(double t, bool all) {
 }
 
 template <int D>
-void Solver<D>::keep_outside_solids() {
+void Solver<D>::keep_outside_solids(double dt) {
   // The ghosts repel through pressure only; a fluid particle still found inside a solid (at the
   // solid's place at the end of the step) is mirrored back across the nearest face, with its
   // velocity relative to the solid's turned outward, and counted (summary solid_crossings).
@@ -456,6 +456,21 @@ void Solver<D>::keep_outside_solids() {
       double q[D];  // the point in the solid's rest frame
       pl.inverse_point(p, q, D);
       if (!geom::inside_solid(sp, D, q, geom::V3{0, 0, 0})) continue;
+      if (p_.shifting) {
+        // Shifting is a regularisation of the particle distribution, not flow: it must not carry
+        // a particle into a solid (at a convex corner, a knuckle or a keel, the solid's ghosts fill
+        // less than half the support and ∇C points into the solid). Where the position the flow
+        // gave (before the shift) is outside, the shift is undone and counted apart
+        // (solid_shift_reverts); only what the flow itself carried inside is a crossing.
+        double un_shifted[D], qu[D];
+        for (int a = 0; a < D; ++a) un_shifted[a] = x0_[a][i] + dt * (u0_[a][i] + 0.5 * dt * acc_[a][i]);
+        pl.inverse_point(un_shifted, qu, D);
+        if (!geom::inside_solid(sp, D, qu, geom::V3{0, 0, 0})) {
+          for (int a = 0; a < D; ++a) x_[a][i] = un_shifted[a];
+          ++solid_shift_reverts_;
+          continue;
+        }
+      }
       ++solid_crossings_;
       geom::Nearest nr;
       if (sp.is_box) {
@@ -601,7 +616,7 @@ template void Solver<2>::ghost_pass_solids();
 template double Solver<2>::solid_speed2() const;
 template void Solver<2>::index_solid_ghosts();
 template void Solver<2>::place_solids(double, bool);
-template void Solver<2>::keep_outside_solids();
+template void Solver<2>::keep_outside_solids(double);
 template void Solver<2>::apply_sponge(double);
 template std::array<double, 3> Solver<2>::solid_reference(std::size_t, double) const;
 template void Solver<3>::build_solid_ghosts(int);
@@ -611,7 +626,7 @@ template void Solver<3>::ghost_pass_solids();
 template double Solver<3>::solid_speed2() const;
 template void Solver<3>::index_solid_ghosts();
 template void Solver<3>::place_solids(double, bool);
-template void Solver<3>::keep_outside_solids();
+template void Solver<3>::keep_outside_solids(double);
 template void Solver<3>::apply_sponge(double);
 template std::array<double, 3> Solver<3>::solid_reference(std::size_t, double) const;
 
