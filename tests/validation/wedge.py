@@ -1,0 +1,101 @@
+"""The falling wedge (issue 14, seed §5.3) against Zhao, Faltinsen & Aarsnes (1996).
+
+Reads a run's gauges.csv (columns wedge_v, upward, and wedge_fy, N/m) and the by-eye readings in
+../shared/reference/wedge_zhao1996_{force,velocity}_byeye.csv (+-250 N on the 0.2 m measuring
+section, +-0.05 m/s). The measured force is on a 0.2 m long section of a 2D-like rig: it is
+divided by 0.2 m to compare with the 2D run's force per metre. Metrics (t after keel contact):
+
+  v20, v20_err        downward velocity at t = 0.02 s, minus the measured 5.02 m/s
+  peak, peak_err      maximum of the force's running mean (window 1 ms, centred) over [5, 25] ms,
+                      N/m, relative to the measured 5150 N / 0.2 m = 25,750 N/m
+  peak_time, peak_time_err   when, minus the measured 14.5 ms (s)
+  drop                running mean at 22.5 ms over the peak (measured: about 2100/5150 = 0.41);
+                      the force's drop after flow separation at the knuckles
+  noise, noise_rel    RMS of the force about its running mean over [2, 25] ms, N/m, and over the peak
+  f_rms_err           RMS over the reference times in [2.5, 25] ms of (running mean - F_meas/0.2)/peak_meas
+  v_rms_err           RMS over the reference times of v_run - v_meas (m/s)
+
+Usage: wedge.py RUN_DIR [--json OUT.json]; prints the metrics as JSON. Needs python3-numpy: run
+with /usr/bin/python3.
+"""
+import json
+import os
+import sys
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+SHARED = os.environ.get("SPH_SHARED_DIR", os.path.join(HERE, "..", "..", "..", "shared"))
+SECTION = 0.2  # m, the measuring section of the rig
+V20_MEAS, PEAK_MEAS, PEAK_T_MEAS = 5.02, 5150.0 / SECTION, 0.0145
+WINDOW = 0.001  # s, running mean of the force
+
+
+def read_csv(path):
+    lines = [l for l in open(path) if not l.startswith("#")]
+    return np.genfromtxt(lines, delimiter=",", names=True)
+
+
+def reference():
+    ref = os.path.join(SHARED, "reference")
+    f = read_csv(os.path.join(ref, "wedge_zhao1996_force_byeye.csv"))
+    v = read_csv(os.path.join(ref, "wedge_zhao1996_velocity_byeye.csv"))
+    return f["t_s"], f["F_meas_N"] / SECTION, v["t_s"], v["V_meas_m_s"]
+
+
+def running_mean(t, y, window):
+    out = np.empty_like(y)
+    for i, ti in enumerate(t):
+        m = np.abs(t - ti) <= 0.5 * window
+        out[i] = y[m].mean()
+    return out
+
+
+def metrics(run_dir, body="wedge"):
+    g = np.genfromtxt(os.path.join(run_dir, "gauges.csv"), delimiter=",", names=True)
+    t = g["t"]
+    v = -g[body + "_v"]  # downward
+    f = g[body + "_fy"]
+    fm = running_mean(t, f, WINDOW)
+    out = {}
+    out["v20"] = float(np.interp(0.02, t, v))
+    out["v20_err"] = out["v20"] - V20_MEAS
+    w = (t >= 0.005) & (t <= 0.025)
+    k = np.argmax(np.where(w, fm, -np.inf))
+    out["peak"] = float(fm[k])
+    out["peak_err"] = out["peak"] / PEAK_MEAS - 1
+    out["peak_time"] = float(t[k])
+    out["peak_time_err"] = out["peak_time"] - PEAK_T_MEAS
+    out["drop"] = float(np.interp(0.0225, t, fm) / out["peak"]) if t[-1] >= 0.0225 else None
+    n = (t >= 0.002) & (t <= 0.025)
+    out["noise"] = float(np.sqrt(np.mean((f[n] - fm[n]) ** 2)))
+    out["noise_rel"] = out["noise"] / out["peak"]
+    tf, ff, tv, vv = reference()
+    m = (tf >= 0.0025) & (tf <= min(0.025, t[-1]))
+    out["f_rms_err"] = float(np.sqrt(np.mean(((np.interp(tf[m], t, fm) - ff[m]) / PEAK_MEAS) ** 2)))
+    m = tv <= t[-1]
+    out["v_rms_err"] = float(np.sqrt(np.mean((np.interp(tv[m], t, v) - vv[m]) ** 2)))
+    # The momentum the run's force gave over [0, 20] ms against the rig's measured velocity drop:
+    # (∫F dt)/m - g t = Δv (the digitiser's consistency check of the data).
+    s = json.load(open(os.path.join(run_dir, "summary.json")))
+    for solid in s.get("resolved_case", {}).get("solids", []):
+        if solid["name"] == body:
+            mass = solid["motion"]["mass"]
+            m20 = t <= 0.02
+            out["impulse_20ms"] = float(np.trapz(f[m20], t[m20]))
+            tr = tf <= 0.02
+            out["impulse_20ms_meas"] = float(np.trapz(ff[tr], tf[tr]))
+            out["mass"] = mass
+    for key in ("solid_crossings", "solid_shift_reverts", "body_wall_contacts", "steps", "n_fluid",
+                "core_us_per_particle_step", "step_loop_time_s", "ranks"):
+        if key in s:
+            out[key] = s[key]
+    return out
+
+
+if __name__ == "__main__":
+    res = metrics(sys.argv[1])
+    if "--json" in sys.argv:
+        with open(sys.argv[sys.argv.index("--json") + 1], "w") as fh:
+            json.dump(res, fh, indent=1)
+    print(json.dumps(res, indent=1))
