@@ -173,6 +173,31 @@ sph_solid_identity_test(mpi_identity_solids_under_boxes_2d 4 --set decomposition
 sph_solid_identity_test(mpi_lb_solids_particles_2d 3 ${SPH_LB} --set load_balance.measure=particles --set load_balance.initial=true)
 sph_solid_identity_test(mpi_lb_solids_time_2d 2 ${SPH_LB} --set load_balance.measure=time)
 
+# Free rigid bodies (issue 14): wedge_entry_2d coarse, the wedge (vertical translation only) and a
+# free box with all 3 degrees of freedom (thrown in spinning), 40 ms. The fluid's force and torque
+# on a body are exact sums reduced over the ranks at each stage, so the bodies' paths, the
+# snapshots and gauges.csv (wedge_v, box_omega, box_torque, ...) are bitwise those of 1 rank.
+set(SPH_SETS_free --set particle_spacing=0.04 --set time.end=0.04 --set output.snapshot_interval=0.02
+    --set output.gauge_interval=0.002
+    --set "solids=[{\"name\":\"wedge\",\"vertices\":[[1.5,1.5],[1.75,1.644338],[1.75,1.8],[1.25,1.8],[1.25,1.644338]],\"motion\":{\"kind\":\"free\",\"mass\":241,\"velocity\":[0,-6.15],\"constraints\":[\"x\",\"theta\"]}},{\"name\":\"box\",\"vertices\":[[0.5,1.46],[0.8,1.46],[0.8,1.62],[0.5,1.62]],\"motion\":{\"kind\":\"free\",\"mass\":30,\"inertia\":0.3,\"velocity\":[1.0,-3.0],\"omega\":4.0}}]")
+add_test(NAME mpi_reference_free_np1
+         COMMAND $<TARGET_FILE:sph-engine> run ${SPH_CASES}/wedge_entry_2d.json --out ${CMAKE_CURRENT_BINARY_DIR}/ref_free --quiet ${SPH_SETS_free})
+set_tests_properties(mpi_reference_free_np1 PROPERTIES LABELS mpi FIXTURES_SETUP ref_free TIMEOUT 300)
+function(sph_free_identity_test name np)
+  add_test(NAME ${name}_np${np}
+           COMMAND ${SPH_IDENTITY} ${np} ${SPH_CASES}/wedge_entry_2d.json ${CMAKE_CURRENT_BINARY_DIR}/ref_free
+                   ${CMAKE_CURRENT_BINARY_DIR}/${name}_np${np} ${SPH_SETS_free} ${ARGN})
+  set_tests_properties(${name}_np${np} PROPERTIES LABELS mpi FIXTURES_REQUIRED ref_free TIMEOUT 400
+    ENVIRONMENT "ENGINE=$<TARGET_FILE:sph-engine>;MPIRUN=${SPH_MPIRUN_STR};EXPECT=same")
+endfunction()
+sph_free_identity_test(mpi_identity_free_2d 1)
+# through the wedge's keel (x = 1.5) and under the box, and across the still surface (y = 1.45)
+sph_free_identity_test(mpi_identity_free_through_keel_2d 2 --set decomposition.grid=[2,1] --set decomposition.bounds.x=[1.5])
+sph_free_identity_test(mpi_identity_free_auto_2d 3)
+sph_free_identity_test(mpi_identity_free_surface_2d 4 --set decomposition.grid=[2,2] --set decomposition.bounds.x=[0.65] --set decomposition.bounds.y=[1.45])
+sph_free_identity_test(mpi_lb_free_particles_2d 3 ${SPH_LB} --set load_balance.measure=particles --set load_balance.initial=true)
+sph_free_identity_test(mpi_lb_free_time_2d 2 ${SPH_LB} --set load_balance.measure=time)
+
 # The snapshot unit tests adapt to the MPI size: at 2 and 3 ranks the rows are scattered over the
 # ranks and exchanged into blocks of ids before the write (io/snapshot.cpp), which 1 rank never does.
 foreach(np 2 3)
