@@ -312,3 +312,28 @@ TEST(RigidBodySolver, DisplacedBoxHeavesAtItsNaturalPeriodAndDecays) {
 }
 
 }  // namespace
+
+namespace {
+
+// A free body thrown at a tank wall (20 m/s through air) is stopped against it, counted, and the
+// run goes on with finite values: never a NaN, never through the wall.
+TEST(RigidBodySolver, BodyThrownAtATankWallIsStoppedAndCounted) {
+  json doc = tank(0.02, 1.0, 0.2, 1.0);
+  doc["solids"] = {box(0.5, 0.6, 0.7, 0.7, {{"kind", "free"}, {"mass", 10}, {"inertia", 0.05}, {"velocity", {20, 0}}})};
+  const auto cfg = sph::io::parse_case(doc);
+  sph::Solver<2> s(cfg);
+  while (s.time() < 0.05) {
+    s.step();
+    ASSERT_FALSE(s.check_stability().has_value()) << "t = " << s.time();
+  }
+  EXPECT_GT(s.body_wall_contacts(), 0u);
+  const auto& k = s.solid_kinematics(0);
+  EXPECT_LE(k.u[0], 0.0);
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    ASSERT_TRUE(std::isfinite(s.x()[0][i]) && std::isfinite(s.x()[1][i]));
+    ASSERT_TRUE(std::isfinite(s.u()[0][i]) && std::isfinite(s.u()[1][i]) && std::isfinite(s.pressure()[i]));
+  }
+  EXPECT_LE(s.solid_reference(0, s.time())[0] + 0.1, 1.0 + 1e-9);  // the box's right face at the wall or before it
+}
+
+}  // namespace
