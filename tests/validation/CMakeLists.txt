@@ -31,3 +31,11 @@ foreach(check analysis flume)
   set_tests_properties(Validation.Waves.${check} PROPERTIES LABELS validation TIMEOUT 600
     ENVIRONMENT "SPH_MPIEXEC=${MPIEXEC_EXECUTABLE}")
 endforeach()
+
+# The falling wedge (issue 14): wedge_entry_2d as shipped, the first 25 ms on 2 ranks, against
+# Zhao et al. (1996) (tests/validation/wedge_checks.py; the full study is tests/bench/wedge_study.sh).
+add_test(NAME Validation.Wedge.entry
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/wedge_checks.py $<TARGET_FILE:sph-engine>
+                 ${CMAKE_CURRENT_BINARY_DIR}/wedge_entry)
+set_tests_properties(Validation.Wedge.entry PROPERTIES LABELS validation TIMEOUT 300
+  ENVIRONMENT "SPH_MPIEXEC=${MPIEXEC_EXECUTABLE};SPH_SHARED_DIR=${PROJECT_SOURCE_DIR}/../shared")

@@ -6,8 +6,10 @@ section, +-0.05 m/s). The measured force is on a 0.2 m long section of a 2D-like
 divided by 0.2 m to compare with the 2D run's force per metre. Metrics (t after keel contact):
 
   v20, v20_err        downward velocity at t = 0.02 s, minus the measured 5.02 m/s
-  peak, peak_err      maximum of the force's running mean (window 1 ms, centred) over [5, 25] ms,
-                      N/m, relative to the measured 5150 N / 0.2 m = 25,750 N/m
+  peak, peak_err      maximum of the force's running mean (window 2 ms, centred: the time
+                      resolution of the by-eye readings, 2.5 ms apart) over [5, 25] ms, N/m,
+                      relative to the measured 5150 N / 0.2 m = 25,750 N/m. (With a 1 ms window
+                      the dx = 0.01 m run's peak is a 1 ms burst at 7.8 ms, README.)
   peak_time, peak_time_err   when, minus the measured 14.5 ms (s)
   drop                running mean at 22.5 ms over the peak (measured: about 2100/5150 = 0.41);
                       the force's drop after flow separation at the knuckles
@@ -28,7 +30,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 SHARED = os.environ.get("SPH_SHARED_DIR", os.path.join(HERE, "..", "..", "..", "shared"))
 SECTION = 0.2  # m, the measuring section of the rig
 V20_MEAS, PEAK_MEAS, PEAK_T_MEAS = 5.02, 5150.0 / SECTION, 0.0145
-WINDOW = 0.001  # s, running mean of the force
+WINDOW = 0.002  # s, running mean of the force
 
 
 def read_csv(path):
@@ -51,12 +53,12 @@ def running_mean(t, y, window):
     return out
 
 
-def metrics(run_dir, body="wedge"):
+def metrics(run_dir, body="wedge", window=WINDOW):
     g = np.genfromtxt(os.path.join(run_dir, "gauges.csv"), delimiter=",", names=True)
     t = g["t"]
     v = -g[body + "_v"]  # downward
     f = g[body + "_fy"]
-    fm = running_mean(t, f, WINDOW)
+    fm = running_mean(t, f, window)
     out = {}
     out["v20"] = float(np.interp(0.02, t, v))
     out["v20_err"] = out["v20"] - V20_MEAS
@@ -94,7 +96,7 @@ def metrics(run_dir, body="wedge"):
 
 
 if __name__ == "__main__":
-    res = metrics(sys.argv[1])
+    res = metrics(sys.argv[1], window=float(sys.argv[sys.argv.index("--window") + 1]) if "--window" in sys.argv else WINDOW)
     if "--json" in sys.argv:
         with open(sys.argv[sys.argv.index("--json") + 1], "w") as fh:
             json.dump(res, fh, indent=1)
