@@ -205,3 +205,9 @@ foreach(np 2 3)
            COMMAND ${SPH_MPIRUN} -np ${np} $<TARGET_FILE:sph-unit-tests> --gtest_filter=Snapshot*)
   set_tests_properties(mpi_unit_snapshot_np${np} PROPERTIES LABELS mpi TIMEOUT 120)
 endforeach()
+
+# Free bodies (issue 14) across a restart: their state (position, velocity, rotation, last rates) is
+# in the checkpoint; checkpoint on 2 ranks, killed after step 200 (t = 0.027 s; the last checkpoint
+# at t = 0.02 s), restart on 3: bitwise the uninterrupted 1-rank run.
+sph_restart_test(mpi_restart_free_2to3 3 identity ref_free 2 3 200 ${SPH_CASES}/wedge_entry_2d.json ${CMAKE_CURRENT_BINARY_DIR}/ref_free
+                 ${CMAKE_CURRENT_BINARY_DIR}/restart_free_2to3 ${SPH_SETS_free} --set output.checkpoint_interval=0.01)
