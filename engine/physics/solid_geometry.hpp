@@ -267,7 +267,8 @@ struct Placement {
   V3 c0{0, 0, 0}, d{0, 0, 0};
   double theta = 0, cos_t = 1, sin_t = 0;
   Placement() = default;
-  Placement(const V3& c, const V3& disp, double th) : c0(c), d(disp), theta(th), cos_t(std::cos(th)), sin_t(std::sin(th)) {}
+  Placement(const V3& c, const V3& disp, double th)
+      : c0(c), d(disp), theta(th), cos_t(th != 0 ? std::cos(th) : 1.0), sin_t(th != 0 ? std::sin(th) : 0.0) {}
   bool rotated() const { return theta != 0; }
   // rest -> placed, for a point and for a direction
   template <class P>
