@@ -19,6 +19,7 @@ pkg_check_modules(HDF5P REQUIRED IMPORTED_TARGET hdf5-openmpi)
 find_package(GTest REQUIRED)
 find_package(SQLite3 REQUIRED)
 find_package(CLI11 2.1 CONFIG REQUIRED)  # Debian libcli11-dev: the command-line parsers
+find_package(OpenMP REQUIRED COMPONENTS CXX)  # libgomp, with gcc: threads inside a rank (--threads)
 
 add_library(sph_warnings INTERFACE)
 target_compile_options(sph_warnings INTERFACE -Wall -Wextra -Wshadow)

@@ -15,7 +15,7 @@ target_link_libraries(sph_io PUBLIC sph_case MPI::MPI_CXX PkgConfig::HDF5P PRIVA
 add_library(sph_engine physics/solver.cpp physics/solver_solids.cpp physics/solids.cpp physics/waves.cpp comm/exchange.cpp app/run.cpp)
 add_library(sph::engine ALIAS sph_engine)
 target_include_directories(sph_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(sph_engine PUBLIC sph_io sph_case Eigen3::Eigen MPI::MPI_CXX PRIVATE sph_warnings)
+target_link_libraries(sph_engine PUBLIC sph_io sph_case Eigen3::Eigen MPI::MPI_CXX OpenMP::OpenMP_CXX PRIVATE sph_warnings)
 
 add_executable(sph-engine app/main.cpp)
 target_link_libraries(sph-engine PRIVATE sph_engine sph_warnings CLI11::CLI11)

@@ -27,7 +27,7 @@ constexpr const char* version = SPH_VERSION;
 void usage(FILE* f) {
   std::fprintf(f,
                "usage: sph-engine run CASE.json --out DIR [--restart DIR] [--set KEY=VALUE]... [--quiet]\n"
-               "                  [--max-memory BYTES]\n"
+               "                  [--max-memory BYTES] [--threads N]\n"
                "       sph-engine check CASE.json [--set KEY=VALUE]... [--max-memory BYTES] [--ranks N]\n"
                "       sph-engine --help | --version\n"
                "\n"
@@ -36,6 +36,8 @@ void usage(FILE* f) {
                "  --out DIR        output folder: summary.json, gauges.csv, particles_NNNNN.h5, particles.xdmf\n"
                "  --restart DIR    resume from DIR/checkpoints/latest.json (output.checkpoint_interval writes them)\n"
                "  --quiet          no progress line\n"
+               "  --threads N      threads per MPI rank (default: OMP_NUM_THREADS, else 1); results are\n"
+               "                   bitwise the same for any N\n"
                "  --max-memory BYTES  memory the run may use, all ranks together (run and check; default\n"
                "                   MemAvailable of /proc/meminfo); a case estimated above it is refused\n"
                "  --ranks N        check: validate for a run on N ranks (default: the MPI size)\n"
@@ -49,7 +51,17 @@ struct Args {
   bool quiet = false;
   std::uint64_t max_memory = 0;  // --max-memory BYTES; 0: MemAvailable
   int ranks = 0;                 // check --ranks N; 0: the MPI size
+  int threads = 0;               // run --threads N; 0: OMP_NUM_THREADS, else 1
 };
+
+// The default thread count: the first number of OMP_NUM_THREADS (it may be a list, "4,2"), else 1.
+int default_threads() {
+  const char* v = std::getenv("OMP_NUM_THREADS");
+  if (!v) return 1;
+  char* end = nullptr;
+  const long n = std::strtol(v, &end, 10);
+  return end != v && n >= 1 && n <= 4096 ? static_cast<int>(n) : 1;
+}
 
 // Returns an error message, or empty on success. CLI11 splits the words (`--out DIR` and
 // `--out=DIR`, `-q`, repeated `--set`); the checks after it are the engine's own, with the
@@ -61,7 +73,7 @@ std::string parse_args(int argc, char** argv, Args& a) {
   app.set_help_flag();   // --help and --version are answered before MPI starts (main)
   app.allow_extras();    // unknown words are reported below, in the engine's words
   app.option_defaults()->multi_option_policy(CLI::MultiOptionPolicy::TakeLast);
-  std::string max_memory, ranks;
+  std::string max_memory, ranks, threads;
   app.add_option("command", a.command);
   app.add_option("case", a.case_file);
   app.add_option("--out", a.out);
@@ -71,6 +83,7 @@ std::string parse_args(int argc, char** argv, Args& a) {
   app.add_flag("-q,--quiet", a.quiet);
   app.add_option("--max-memory", max_memory);
   app.add_option("--ranks", ranks);
+  app.add_option("--threads", threads);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -92,10 +105,18 @@ std::string parse_args(int argc, char** argv, Args& a) {
     if (v.empty() || *end != '\0' || n < 1 || n > 1000000) return "--ranks needs an integer >= 1, got '" + v + "'";
     a.ranks = static_cast<int>(n);
   }
+  if (app.count("--threads")) {
+    const std::string& v = threads;
+    char* end = nullptr;
+    const long n = std::strtol(v.c_str(), &end, 10);
+    if (v.empty() || *end != '\0' || n < 1 || n > 4096) return "--threads needs an integer in [1, 4096], got '" + v + "'";
+    a.threads = static_cast<int>(n);
+  }
   if (a.case_file.empty()) return "missing CASE.json";
   if (a.command == "run" && a.out.empty()) return "run needs --out DIR";
   if (a.command != "run" && !a.restart.empty()) return "--restart is an option of run";
   if (a.command != "check" && a.ranks != 0) return "--ranks is an option of check (run uses the MPI size)";
+  if (a.command != "run" && a.threads != 0) return "--threads is an option of run";
   return {};
 }
 
@@ -110,7 +131,9 @@ int main(int argc, char** argv) {
     std::printf("sph-engine %s\n", version);
     return 0;
   }
-  MPI_Init(&argc, &argv);
+  // Threads inside a rank call no MPI: only the main thread does (MPI_THREAD_FUNNELED).
+  int provided = 0;
+  MPI_Init_thread(&argc, &argv, MPI_THREAD_FUNNELED, &provided);
   int rank = 0;
   MPI_Comm_rank(MPI_COMM_WORLD, &rank);
   int code = sph::exit_ok;
@@ -171,7 +194,7 @@ int main(int argc, char** argv) {
                     ranks, ranks == 1 ? "rank" : "ranks");
       }
     } else {
-      sph::RunOptions opt{a.out, a.quiet, a.case_file, a.restart};
+      sph::RunOptions opt{a.out, a.quiet, a.case_file, a.restart, a.threads > 0 ? a.threads : default_threads()};
       code = sph::run_case(cfg, opt);
       if (rank == 0 && !a.quiet && code == sph::exit_ok) std::printf("results in %s\n", a.out.c_str());
     }

@@ -15,6 +15,7 @@
 #include <sstream>
 
 #include <mpi.h>
+#include <omp.h>
 
 #include "app/gauges.hpp"
 #include "balance/balancer.hpp"
@@ -61,6 +62,15 @@ std::string format_duration(double s) {
 double thread_cpu_seconds() {
   timespec ts{};
   clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+// The CPU time of the rank's SPH work: the main thread's alone on one thread (so an MPI library's
+// own threads do not count), the whole process's with the OpenMP threads.
+double work_cpu_seconds(int threads) {
+  if (threads <= 1) return thread_cpu_seconds();
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
   return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
 
@@ -274,14 +284,14 @@ class Runner {
       const auto comm_wall = [&] { return exchange_ ? exchange_->comm_seconds() : 0.0; };
       const auto comm_cpu = [&] { return exchange_ ? exchange_->comm_cpu_seconds() : 0.0; };
       const double c0 = comm_wall(), cc0 = comm_cpu();
-      const double w0 = MPI_Wtime(), cpu0 = thread_cpu_seconds();
+      const double w0 = MPI_Wtime(), cpu0 = work_cpu_seconds(opt_.threads);
       const double dt = solver_.step();
       bad = global_instability();  // part of the step: its reduction also carries the next dt
       const double comm_s = comm_wall() - c0;
       const double wall_s = MPI_Wtime() - w0;
       // CPU time of the SPH work: without the CPU an MPI wait spends spinning, which would make
       // the rank that waits most look the busiest to the cpu_time balancer.
-      const double cpu_s = thread_cpu_seconds() - cpu0 - (comm_cpu() - cc0);
+      const double cpu_s = work_cpu_seconds(opt_.threads) - cpu0 - (comm_cpu() - cc0);
       const double lb_s = bad ? 0.0 : balance_check(wall_s - comm_s, cpu_s);
       step_record(dt, wall_s - comm_s, cpu_s, comm_s, lb_s, wall_s + lb_s);
       if (output_failed_) check_output();  // a gauge or telemetry write failed (carried by the step's reduction)
@@ -359,11 +369,13 @@ class Runner {
     s["wall_time_s"] = seconds_since(t_start);
     s["step_loop_time_s"] = loop_max;
     s["ranks"] = ranks;
-    s["threads_per_rank"] = 1;
+    s["threads_per_rank"] = opt_.threads;
     s["n_fluid"] = solver_.n_fluid();
     s["n_wall"] = solver_.n_ghost();
     s["n_interp"] = solver_.n_ghost();
-    s["core_us_per_particle_step"] = loop_max * ranks * 1e6 / (static_cast<double>(solver_.n_fluid()) * steps);
+    // cores: ranks x threads per rank
+    s["core_us_per_particle_step"] =
+        loop_max * ranks * opt_.threads * 1e6 / (static_cast<double>(solver_.n_fluid()) * steps);
     s["peak_rss_mib"] = static_cast<double>(peak_rss_kib()) / 1024.0;
     s["wall_reflections"] = refl_all;
     s["density_excursions"] = exc_all;
@@ -788,7 +800,7 @@ class Runner {
   // The critical path needs each step's slowest rank: the per-step CPU times are kept and reduced
   // once, at the end of the run.
   static constexpr int kTelemetryBatch = 32;
-  static constexpr int kRecord = 8 + 2 * D;
+  static constexpr int kRecord = 9 + 2 * D;  // the last: the rank's threads
   struct TelemetryBatch {
     std::vector<double> send, recv, meta;  // meta (rank 0): step, t, dt, wall per record
     MPI_Request req = MPI_REQUEST_NULL;
@@ -825,6 +837,7 @@ class Runner {
           rec[8 + D + a] = solver_.lattice_hi(a);
         }
       }
+      rec[8 + 2 * D] = opt_.threads;
       if (rank_ == 0) b.meta.insert(b.meta.end(), {static_cast<double>(solver_.steps()), solver_.time(), dt, wall_s});
       if (b.send.size() == static_cast<std::size_t>(kTelemetryBatch * kRecord)) telemetry_flush(false);
     }
@@ -853,7 +866,7 @@ class Runner {
           for (int a = 0; a < D; ++a) o << (a ? "," : "") << v[8 + a];
           o << "],\"max\":[";
           for (int a = 0; a < D; ++a) o << (a ? "," : "") << v[8 + D + a];
-          o << "]}}";
+          o << "]},\"threads\":" << static_cast<long>(v[8 + 2 * D]) << "}";
         }
         o << "]}\n";
       }
@@ -922,6 +935,7 @@ class Runner {
 }  // namespace
 
 int run_case(const io::CaseConfig& cfg, const RunOptions& opt) {
+  omp_set_num_threads(std::max(opt.threads, 1));
   if (cfg.dimension == 2) return Runner<2>(cfg, opt).run();
   return Runner<3>(cfg, opt).run();
 }

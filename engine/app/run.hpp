@@ -17,6 +17,9 @@ struct RunOptions {
   // newest is unusable). With --out DIR the same folder, telemetry.ndjson and gauges.csv are cut
   // back to their sizes at the checkpoint and appended to; snapshots keep their numbering.
   std::filesystem::path restart;
+  // --threads N: OpenMP threads per rank (the pair passes, the ghosts, the integration). Any N
+  // gives bitwise the same results.
+  int threads = 1;
 };
 
 // A restart that cannot go ahead (no usable checkpoint, one from another case): exit code 2.

@@ -8,6 +8,7 @@
 #include <stdexcept>
 
 #include <Eigen/Dense>
+#include <omp.h>
 
 #include "physics/pair_terms.hpp"
 
@@ -67,7 +68,9 @@ double min_eigenvalue(const Eigen::Matrix<double, D, D>& B) {
 template <class T>
 void permute(std::vector<T>& v, const std::vector<std::uint32_t>& order, std::vector<T>& scratch) {
   scratch.resize(order.size());
-  for (std::size_t k = 0; k < order.size(); ++k) scratch[k] = v[order[k]];
+  const std::size_t n = order.size();
+#pragma omp parallel for schedule(static) if (n > 4096)
+  for (std::size_t k = 0; k < n; ++k) scratch[k] = v[order[k]];
   v.swap(scratch);
 }
 
@@ -290,8 +293,7 @@ void Solver<D>::sort_particles() {
   // owned fluid particle. Each pair is evaluated once and scattered to both (Newton's third law).
   // A particle's sum then runs over its pairs in one fixed order on every rank: first the pairs
   // (k, i) with k before i, as k ascends, then its own pairs (i, j) as j ascends.
-  const double rv = verlet_radius();
-  const double rv2 = rv * rv;
+  // The gather form's full lists hold the same pairs in the same order (build_gather_lists).
   need_.assign(n, 0);
   for (const std::uint32_t i : fluid_idx_) need_[i] = 1;
   // Within a cell the fluid comes first (keys order it, and ghost keys carry the high bit):
@@ -299,6 +301,17 @@ void Solver<D>::sort_particles() {
   fluid_end_.assign(cells_.start.begin(), cells_.start.end());
   for (std::size_t i = 0; i < n; ++i)
     if (ghost_ref_[i] < 0 && cells_.cell[i] != outside) fluid_end_[cells_.cell[i]] = static_cast<std::uint32_t>(i + 1);
+  if (gather_form()) build_gather_lists();
+  else build_half_list();
+  select_active_ghosts();
+}
+
+template <int D>
+void Solver<D>::build_half_list() {
+  const std::size_t n = key_.size();
+  const auto outside = static_cast<std::uint32_t>(cells_.lattice.cell_count());
+  const double rv = verlet_radius();
+  const double rv2 = rv * rv;
   verlet_off_.assign(n + 1, 0);
   verlet_j_.clear();
   for (std::size_t k = 0; k < n; ++k) {
@@ -327,7 +340,53 @@ void Solver<D>::sort_particles() {
     }
     verlet_off_[k + 1] = static_cast<std::uint32_t>(verlet_j_.size());
   }
-  select_active_ghosts();
+}
+
+template <int D>
+void Solver<D>::build_gather_lists() {
+  // For every owned fluid particle i, every local particle j != i within support + skin, found
+  // through the stencil rows in ascending storage order. Summing over this list in its order is
+  // the order of the half list's scatter (the pairs (k, i) as k ascends, then (i, j) as j
+  // ascends), and it is each particle's alone: any thread count gives the same bits.
+  // Each thread fills its own buffer for its contiguous share of the particles (a static
+  // schedule), then the buffers are copied to their places in particle order.
+  const double rv = verlet_radius();
+  const double rv2 = rv * rv;
+  const std::size_t nf = fluid_idx_.size();
+  gl_off_.assign(nf + 1, 0);
+  thread_lists_.resize(static_cast<std::size_t>(omp_get_max_threads()));
+#pragma omp parallel
+  {
+    auto& buf = thread_lists_[static_cast<std::size_t>(omp_get_thread_num())];
+    buf.clear();
+    std::size_t q_first = nf;
+#pragma omp for schedule(static)
+    for (std::size_t q = 0; q < nf; ++q) {
+      if (q_first == nf) q_first = q;
+      const std::uint32_t i = fluid_idx_[q];
+      const std::size_t before = buf.size();
+      double xi[D];
+      for (int a = 0; a < D; ++a) xi[a] = x_[a][i];
+      for_each_neighbour_range(cells_.cell[i], [&](std::uint32_t b, std::uint32_t e) {
+        for (std::uint32_t j = b; j < e; ++j) {
+          double r2 = 0;
+          for (int a = 0; a < D; ++a) {
+            const double d = xi[a] - x_[a][j];
+            r2 += d * d;
+          }
+          if (r2 < rv2 && j != i) buf.push_back(j);
+        }
+      });
+      gl_off_[q + 1] = static_cast<std::uint32_t>(buf.size() - before);
+    }
+    // the implicit barrier of the loop: every count is in
+#pragma omp single
+    {
+      for (std::size_t q = 0; q < nf; ++q) gl_off_[q + 1] += gl_off_[q];
+      gl_j_.resize(gl_off_[nf]);
+    }
+    if (q_first < nf) std::copy(buf.begin(), buf.end(), gl_j_.begin() + gl_off_[q_first]);
+  }
 }
 
 template <int D>
@@ -407,7 +466,10 @@ void Solver<D>::ghost_pass_tank() {
   const double inv_h = 1.0 / p_.h;
   const double c2 = p_.c0 * p_.c0;
   const double* M = mass_.data();
-  for (std::size_t q = 0; q < ghost_active_.size(); ++q) {
+  const std::size_t n_active = ghost_active_.size();
+  // Each active ghost from its own node's list: the same bits for any thread count.
+#pragma omp parallel for schedule(dynamic, 32)
+  for (std::size_t q = 0; q < n_active; ++q) {
     const std::uint32_t g = ghost_active_[q];
     const GhostNode<D>& gn = ghosts_[static_cast<std::size_t>(ghost_ref_[g])];
     // A = Σ w d dᵀ, F = Σ w d [ρ, u]ᵀ (one column per field), d = (1, (x_j - node)/h).
@@ -485,6 +547,118 @@ void Solver<D>::ghost_pass_tank() {
 
 template <int D>
 void Solver<D>::density_gradient_pass() {
+  if (gather_form()) density_gradient_gather();
+  else density_gradient_scatter();
+}
+
+namespace {
+// λ_i, L_i <∇ρ>_i and the surface normal of one fluid particle from its sums: B (upper triangle),
+// G = Σ(ρj-ρi)∇W V and Γ = Σ∇W V, particle-major as the passes accumulate them.
+template <int D>
+void finish_gradient(const double* ai, double& lambda, double* grad, double* normal) {
+  using Mat = Eigen::Matrix<double, D, D>;
+  constexpr int NB = D * (D + 1) / 2;
+  Mat Bm;
+  int c = 0;
+  for (int a = 0; a < D; ++a)
+    for (int b = a; b < D; ++b, ++c) Bm(a, b) = Bm(b, a) = ai[c];
+  const double lam = min_eigenvalue<D>(Bm);
+  lambda = lam;
+  // L_i = B_i^{-1} (seed eq. 6). For a splash particle (λ below the isolated threshold) B is
+  // nearly singular and its inverse would amplify the gradient up to 1/λ: such a particle's
+  // δ-SPH term would then drive its density away (measured: a jet particle on the ceiling
+  // reaching the speed of sound). It uses the plain (unrenormalised) gradient instead.
+  Mat L = lam >= isolated_lambda ? Mat(Bm.inverse()) : Mat::Identity();
+  Eigen::Matrix<double, D, 1> Gv, Nv;
+  for (int a = 0; a < D; ++a) {
+    Gv(a) = ai[NB + a];
+    Nv(a) = ai[NB + D + a];
+  }
+  const Eigen::Matrix<double, D, 1> g = L * Gv;
+  Eigen::Matrix<double, D, 1> nrm = -(L * Nv);
+  const double nn = nrm.norm();
+  if (nn > 0) nrm /= nn;
+  for (int a = 0; a < D; ++a) {
+    grad[a] = g(a);
+    normal[a] = nrm(a);
+  }
+}
+}  // namespace
+
+template <int D>
+void Solver<D>::density_gradient_gather() {
+  const Kernel<D> K = kernel_;
+  const std::size_t n = rho_.size();
+  volume_.resize(n);
+#pragma omp parallel for schedule(static)
+  for (std::size_t i = 0; i < n; ++i) volume_[i] = mass_[i] / rho_[i];  // V_j = m_j / ρ_j
+  constexpr int NB = D * (D + 1) / 2;
+  constexpr int NA = NB + 2 * D;
+  const double s2 = K.support * K.support;
+  const double* Vol = volume_.data();
+  std::array<const double*, D> X;
+  for (int a = 0; a < D; ++a) X[a] = x_[a].data();
+  const double* R = rho_.data();
+  // The pairs within the support, and their distances, are kept for the force pass.
+  const std::size_t nf = fluid_idx_.size();
+  nbr_j_.resize(gl_j_.size());
+  nbr_r_.resize(gl_j_.size());
+  nb_end_.resize(nf);
+  std::uint32_t* NJ = nbr_j_.data();
+  double* NR = nbr_r_.data();
+  const std::uint32_t* GJ = gl_j_.data();
+  const std::uint32_t* GO = gl_off_.data();
+  const std::uint32_t* FI = fluid_idx_.data();
+  // Each particle's own sums, over its list in order: the same bits for any thread count.
+#pragma omp parallel for schedule(dynamic, 64)
+  for (std::size_t q = 0; q < nf; ++q) {
+    const std::uint32_t i = FI[q];
+    double ai[NA] = {};
+    double xi[D];
+    for (int a = 0; a < D; ++a) xi[a] = X[a][i];
+    const double rho_i = R[i];
+    std::uint32_t count = GO[q];
+    for (std::uint32_t m = GO[q]; m < GO[q + 1]; ++m) {
+      const std::uint32_t j = GJ[m];
+      double r[D];  // r_ij
+      double r2 = 0;
+      for (int a = 0; a < D; ++a) {
+        r[a] = xi[a] - X[a][j];
+        r2 += r[a] * r[a];
+      }
+      if (r2 >= s2) continue;
+      const double rr = std::sqrt(r2);
+      NJ[count] = j;
+      NR[count] = rr;
+      ++count;
+      const double F = K.grad_factor(rr);
+      const double V_j = Vol[j];
+      const double w = terms::renormalisation_weight(F, V_j);
+      const double drho = R[j] - rho_i;  // G_i += drho F V_j r_ij
+      const double f = F * V_j;
+      int c = 0;
+      for (int a = 0; a < D; ++a)
+        for (int b = a; b < D; ++b, ++c) {
+          const double rab = r[a] * r[b];
+          ai[c] += w * rab;
+        }
+      for (int a = 0; a < D; ++a) {
+        ai[NB + a] += drho * f * r[a];
+        ai[NB + D + a] += f * r[a];
+      }
+    }
+    nb_end_[q] = count;
+    double g[D], nrm[D];
+    finish_gradient<D>(ai, lambda_[i], g, nrm);
+    for (int a = 0; a < D; ++a) {
+      grad_[a][i] = g[a];
+      normal_[a][i] = nrm[a];
+    }
+  }
+}
+
+template <int D>
+void Solver<D>::density_gradient_scatter() {
   const Kernel<D> K = kernel_;
   const std::size_t n = rho_.size();
   volume_.resize(n);
@@ -592,8 +766,10 @@ void Solver<D>::force_pass_dispatch() {
 template <int D>
 template <bool Delta, bool Shift>
 void Solver<D>::force_pass() {
+  // Gather form: each owned fluid particle sums the terms of its pairs within the support (the
+  // density-gradient pass's list of them), in its list's order, alone: any thread count gives
+  // the same bits. Each term is the scatter form's k-side term of the pair (i, j).
   const Kernel<D> K = kernel_;
-  const std::size_t n = rho_.size();
   const double* Vol = volume_.data();
   const double alpha_h_c = p_.alpha * p_.h * p_.c0;
   const double eps_h2 = visc_eps * p_.h * p_.h;
@@ -608,74 +784,58 @@ void Solver<D>::force_pass() {
   const double* R = rho_.data();
   const double* P = pres_.data();
   const double* Lam = lambda_.data();
-  // Accumulators, particle-major: pressure term (before 1/ρ), viscous term, shifting ∇C,
-  // divergence (before ρ), δ diffusion (before δ h c), near-surface flag.
+  // Accumulators: pressure term (before 1/ρ), viscous term, shifting ∇C, divergence (before ρ),
+  // δ diffusion (before δ h c), near-surface flag.
   constexpr int NF = 3 * D + 3;
   constexpr int AP = 0, AV = D, SH = 2 * D, DIV = 3 * D, DIF = 3 * D + 1, NEAR = 3 * D + 2;
-  acc_f_.assign(n * NF, 0.0);
-  double* A = acc_f_.data();
   const std::uint32_t* NJ = nbr_j_.data();
   const double* NR = nbr_r_.data();
-  for (std::size_t k = 0; k < n; ++k) {
-    if (nbr_off_[k] == nbr_off_[k + 1]) continue;
-    double ak[NF];
-    for (int c = 0; c < NF; ++c) ak[c] = A[k * NF + c];
-    double xk[D], uk[D], gk[D];
+  const std::uint32_t* GO = gl_off_.data();
+  const std::uint32_t* NE = nb_end_.data();
+  const std::uint32_t* FI = fluid_idx_.data();
+  const std::size_t nf = fluid_idx_.size();
+  double max_acc = 0;
+#pragma omp parallel for schedule(dynamic, 64) reduction(max : max_acc)
+  for (std::size_t q = 0; q < nf; ++q) {
+    const std::uint32_t i = FI[q];
+    double ai[NF] = {};
+    double xi[D], ui[D], gi[D];
     for (int a = 0; a < D; ++a) {
-      xk[a] = X[a][k];
-      uk[a] = U[a][k];
-      gk[a] = Gr[a][k];
+      xi[a] = X[a][i];
+      ui[a] = U[a][i];
+      gi[a] = Gr[a][i];
     }
-    const double rho_k = R[k], p_k = P[k], V_k = Vol[k];
-    const bool surface_k = Lam[k] < surface_lambda;
-    for (std::uint32_t m = nbr_off_[k]; m < nbr_off_[k + 1]; ++m) {
+    const double rho_i = R[i], p_i = P[i];
+    for (std::uint32_t m = GO[q]; m < NE[q]; ++m) {
       const std::uint32_t j = NJ[m];
       const double rr = NR[m];
-      double r[D];  // r_kj
-      for (int a = 0; a < D; ++a) r[a] = xk[a] - X[a][j];
+      double r[D];  // r_ij
+      for (int a = 0; a < D; ++a) r[a] = xi[a] - X[a][j];
       const double r2 = rr * rr;
       const double F = K.grad_factor(rr);
       const double V_j = Vol[j];
-      double ur = 0;  // u_kj · r_kj, the same for (j, k)
-      for (int a = 0; a < D; ++a) ur += (uk[a] - U[a][j]) * r[a];
-      double* aj = &A[static_cast<std::size_t>(j) * NF];
-      // k gets the terms with V_j along r_kj, j those with V_k along r_jk = -r_kj.
-      const double cpk = terms::pressure(p_k, P[j], F, V_j), cpj = terms::pressure(P[j], p_k, F, V_k);
-      const double cvk = terms::viscosity(alpha_h_c, ur, r2, eps_h2, F, V_j);
-      const double cvj = terms::viscosity(alpha_h_c, ur, r2, eps_h2, F, V_k);
-      ak[DIV] += terms::divergence(ur, F, V_j);
-      aj[DIV] += terms::divergence(ur, F, V_k);
+      double ur = 0;  // u_ij · r_ij
+      for (int a = 0; a < D; ++a) ur += (ui[a] - U[a][j]) * r[a];
+      const double cp = terms::pressure(p_i, P[j], F, V_j);
+      const double cv = terms::viscosity(alpha_h_c, ur, r2, eps_h2, F, V_j);
+      ai[DIV] += terms::divergence(ur, F, V_j);
       if constexpr (Delta) {
         double gr = 0;
-        for (int a = 0; a < D; ++a) gr += (gk[a] + Gr[a][j]) * r[a];
-        ak[DIF] += terms::density_diffusion(rho_k, R[j], gr, F, V_j);
-        aj[DIF] += terms::density_diffusion(R[j], rho_k, -gr, F, V_k);
+        for (int a = 0; a < D; ++a) gr += (gi[a] + Gr[a][j]) * r[a];
+        ai[DIF] += terms::density_diffusion(rho_i, R[j], gr, F, V_j);
       }
-      double csk = 0, csj = 0;
+      double cs = 0;
       if constexpr (Shift) {
         const double W = K.value(rr);
-        csk = terms::shifting(W, inv_W_dx, F, V_j);
-        csj = terms::shifting(W, inv_W_dx, F, V_k);
-        if (Lam[j] < surface_lambda) ak[NEAR] = 1;
-        if (surface_k) aj[NEAR] = 1;
+        cs = terms::shifting(W, inv_W_dx, F, V_j);
+        if (Lam[j] < surface_lambda) ai[NEAR] = 1;
       }
       for (int a = 0; a < D; ++a) {
-        ak[AP + a] += cpk * r[a];
-        aj[AP + a] -= cpj * r[a];
-        ak[AV + a] += cvk * r[a];
-        aj[AV + a] -= cvj * r[a];
-        if constexpr (Shift) {
-          ak[SH + a] += csk * r[a];
-          aj[SH + a] -= csj * r[a];
-        }
+        ai[AP + a] += cp * r[a];
+        ai[AV + a] += cv * r[a];
+        if constexpr (Shift) ai[SH + a] += cs * r[a];
       }
     }
-    for (int c = 0; c < NF; ++c) A[k * NF + c] = ak[c];
-  }
-  double max_acc = 0;
-  for (const std::uint32_t i : fluid_idx_) {
-    const double* ai = &A[static_cast<std::size_t>(i) * NF];
-    const double rho_i = R[i];
     double a2 = 0;
     for (int a = 0; a < D; ++a) {
       const double acc = ai[AP + a] / rho_i + ai[AV + a] + p_.gravity[a];
@@ -784,7 +944,12 @@ template <int D>
 double Solver<D>::step() {
   if (comm_) comm_->redistribute(*this);
   sort_particles();
-  for (const std::uint32_t i : fluid_idx_) {
+  const std::uint32_t* FI = fluid_idx_.data();
+  const std::size_t nf = fluid_idx_.size();
+  // The loops over the fluid below are elementwise (one particle each): threaded, same bits.
+#pragma omp parallel for schedule(static)
+  for (std::size_t q = 0; q < nf; ++q) {
+    const std::uint32_t i = FI[q];
     for (int a = 0; a < D; ++a) {
       x0_[a][i] = x_[a][i];
       u0_[a][i] = u_[a][i];
@@ -800,23 +965,37 @@ double Solver<D>::step() {
 
   // Predictor: half step with the rates at t^n.
   compute_rates(false);
+  // The largest displacement, and the first particle (in storage order) that has it.
   double disp2 = 0;
-  std::uint32_t fastest = 0;
-  for (const std::uint32_t i : fluid_idx_) {
-    double d2 = 0;
-    for (int a = 0; a < D; ++a) {
-      const double dxa = 0.5 * dt * u0_[a][i];
-      x_[a][i] = x0_[a][i] + dxa;
-      u_[a][i] = u0_[a][i] + 0.5 * dt * acc_[a][i];
-      d2 += dxa * dxa;
+  std::size_t fastest_q = 0;
+#pragma omp parallel
+  {
+    double d2_mine = 0;
+    std::size_t q_mine = 0;
+#pragma omp for schedule(static) nowait
+    for (std::size_t q = 0; q < nf; ++q) {
+      const std::uint32_t i = FI[q];
+      double d2 = 0;
+      for (int a = 0; a < D; ++a) {
+        const double dxa = 0.5 * dt * u0_[a][i];
+        x_[a][i] = x0_[a][i] + dxa;
+        u_[a][i] = u0_[a][i] + 0.5 * dt * acc_[a][i];
+        d2 += dxa * dxa;
+      }
+      if (d2 > d2_mine) {
+        d2_mine = d2;
+        q_mine = q;
+      }
+      rho_[i] = rho0_[i] + 0.5 * dt * drho_[i];
+      pres_[i] = terms::pressure_from_density(rho_[i], p_.rho0, c2);
     }
-    if (d2 > disp2) {
-      disp2 = d2;
-      fastest = i;
+#pragma omp critical
+    if (d2_mine > disp2 || (d2_mine == disp2 && q_mine < fastest_q)) {
+      disp2 = d2_mine;
+      fastest_q = q_mine;
     }
-    rho_[i] = rho0_[i] + 0.5 * dt * drho_[i];
-    pres_[i] = terms::pressure_from_density(rho_[i], p_.rho0, c2);
   }
+  const std::uint32_t fastest = nf ? FI[fastest_q] : 0;
   // Checked on each rank's own particles, with no reduction: a particle that outran the
   // neighbour-list skin makes the step invalid, and check_stability reports it (exit 3).
   skin_violation_ = std::sqrt(disp2) > 0.5 * skin_ ? std::optional<std::uint64_t>(gid(fastest)) : std::nullopt;
@@ -827,7 +1006,9 @@ double Solver<D>::step() {
   compute_rates(p_.shifting);
   const double shift_coef = -shift_A * p_.h * dt;  // times |u_i|: Lind et al. 2012, Khayyer et al. 2017
   const double shift_max = 0.2 * p_.dx;
-  for (const std::uint32_t i : fluid_idx_) {
+#pragma omp parallel for schedule(static)
+  for (std::size_t q = 0; q < nf; ++q) {
+    const std::uint32_t i = FI[q];
     for (int a = 0; a < D; ++a) {
       const double uh = u0_[a][i] + 0.5 * dt * acc_[a][i];
       x_[a][i] = x0_[a][i] + dt * uh;

@@ -191,6 +191,10 @@ class Solver {
   [[gnu::noinline]] void ghost_pass_solids();  // the tank's and the solids' ghosts
   // Renormalised density gradient <∇ρ>^L, L_i and the free-surface indicator λ_i of every fluid particle.
   void density_gradient_pass();
+  // Whether the pair passes run in gather form (each owned fluid particle sums over its own full
+  // neighbour list, threaded): every case without solids. With solids the passes keep the half
+  // list with Newton's-third-law scatter (force_pass_solids, solver_solids.cpp), on one thread.
+  bool gather_form() const { return solids_.empty(); }
 
   static constexpr std::uint64_t ghost_bit = std::uint64_t{1} << 62;
 
@@ -212,7 +216,11 @@ class Solver {
     if (comm_) comm_->refresh(*this, group);
   }
   template <bool Delta, bool Shift>
-  void force_pass();
+  void force_pass();  // gather form (no solids)
+  void density_gradient_scatter();  // half list, scatter (with solids)
+  void density_gradient_gather();   // full lists, gather, threaded (without solids)
+  void build_half_list();           // the half Verlet list of the scatter form
+  void build_gather_lists();        // the full Verlet list of every owned fluid particle
   template <bool Delta, bool Shift>
   void force_pass_solids();  // force_pass and the fluid's force on each solid (solver_solids.cpp)
   template <bool Delta, bool Shift>
@@ -270,6 +278,12 @@ class Solver {
   // pairs (k, j), j after k, within the support: nbr_j_/nbr_r_[nbr_off_[k] .. nbr_off_[k+1])
   std::vector<std::uint32_t> nbr_off_, nbr_j_;
   std::vector<std::uint32_t> verlet_off_, verlet_j_;  // half list per step, radius support + skin
+  // Gather form: the full Verlet list of owned fluid particle fluid_idx_[q] is
+  // gl_j_[gl_off_[q] .. gl_off_[q+1]), every local particle within support + skin but itself, in
+  // ascending storage order (the canonical order). Its pairs within the support, found by the
+  // density-gradient pass, are nbr_j_/nbr_r_[gl_off_[q] .. nb_end_[q]).
+  std::vector<std::uint32_t> gl_off_, gl_j_, nb_end_;
+  std::vector<std::vector<std::uint32_t>> thread_lists_;  // per-thread scratch of build_gather_lists
   std::vector<std::uint8_t> need_;                   // owned fluid: its sums are wanted
   std::vector<std::uint32_t> fluid_end_;             // per cell: end of its fluid (fluid first)
   // active ghosts (sorted index) and the fluid near each one's node: gnode_j_[gnode_off_[q] ..)

@@ -19,7 +19,8 @@ set(SPH_SETS_3d --set particle_spacing=0.1 --set time.end=0.15 --set output.snap
 foreach(dim 2d 3d)
   add_test(NAME mpi_reference_${dim}_np1
            COMMAND $<TARGET_FILE:sph-engine> run ${SPH_CASES}/dam_break_${dim}.json --out ${CMAKE_CURRENT_BINARY_DIR}/ref_${dim} --quiet ${SPH_SETS_${dim}})
-  set_tests_properties(mpi_reference_${dim}_np1 PROPERTIES LABELS mpi FIXTURES_SETUP ref_${dim} TIMEOUT 300)
+  set_tests_properties(mpi_reference_${dim}_np1 PROPERTIES LABELS mpi FIXTURES_SETUP ref_${dim} TIMEOUT 300
+    ENVIRONMENT OMP_NUM_THREADS=1)
 endforeach()
 
 # 2D: boundary through the middle of the fluid column (x = 1), along the free surface (y = H),
@@ -37,6 +38,14 @@ sph_identity_test(mpi_identity_3d_auto 3d 2 same)
 sph_identity_test(mpi_identity_3d_auto 3d 3 same)
 sph_identity_test(mpi_identity_3d_mid_fluid 3d 4 same --set decomposition.grid=[2,1,2] --set decomposition.bounds.x=[1.0] --set decomposition.bounds.z=[0.5])
 sph_identity_test(mpi_identity_3d_auto 3d 6 same)
+
+# Threads inside a rank (sph-engine run --threads N, issue 15): 2 and 3 threads on one rank, and
+# 2 ranks x 2 threads, give the 1-rank 1-thread reference's bits (the reference runs with
+# OMP_NUM_THREADS=1, its default). 3-15 s each here.
+sph_identity_test(mpi_threads2_2d 2d 1 same --threads 2)
+sph_identity_test(mpi_threads3_2d 2d 1 same --threads 3)
+sph_identity_test(mpi_threads2_2d_mid_fluid 2d 2 same --threads 2 --set decomposition.grid=[2,1] --set decomposition.bounds.x=[1.0])
+sph_identity_test(mpi_threads3_3d 3d 1 same --threads 3)
 
 # Dynamic load balancing keeps the invariant: boundaries move, snapshots stay bitwise identical.
 # np2 auto: all the fluid starts in one subdomain; np6: subdomains with no fluid.
