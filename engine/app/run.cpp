@@ -274,7 +274,9 @@ class Runner {
         while (next_snap <= t) next_snap += cfg_.snapshot_interval;
       }
       // A checkpoint holds the state after the outputs due at t, so a restart writes none of them again.
-      if (cfg_.checkpoint_interval > 0 && t < t_end && t >= next_ckpt - 1e-12) {
+      // It waits for a step that rebuilds the neighbour lists (at most Solver::max_list_age steps):
+      // the restart builds them from the same positions, so it sums in the same order.
+      if (cfg_.checkpoint_interval > 0 && t < t_end && t >= next_ckpt - 1e-12 && solver_.rebuild_due()) {
         next_ckpt += cfg_.checkpoint_interval;
         while (next_ckpt <= t) next_ckpt += cfg_.checkpoint_interval;
         write_checkpoint(next_gauge, next_snap, next_ckpt);
@@ -370,6 +372,7 @@ class Runner {
     s["step_loop_time_s"] = loop_max;
     s["ranks"] = ranks;
     s["threads_per_rank"] = opt_.threads;
+    s["neighbour_list_builds"] = solver_.list_builds();
     s["n_fluid"] = solver_.n_fluid();
     s["n_wall"] = solver_.n_ghost();
     s["n_interp"] = solver_.n_ghost();
@@ -773,9 +776,10 @@ class Runner {
     output_failed_ = !output_error_.empty();
     if (ranks_ == 1) return ins;
     const auto dtin = solver_.dt_inputs();
-    double v[4] = {dtin[0], dtin[1], ins ? 1.0 : 0.0, output_failed_ ? 1.0 : 0.0};
-    exchange_->max(v, 4);
-    solver_.set_global_dt_inputs({v[0], v[1]});
+    // ... and the displacement since the neighbour lists were built (whether the next step rebuilds)
+    double v[5] = {dtin[0], dtin[1], ins ? 1.0 : 0.0, output_failed_ ? 1.0 : 0.0, solver_.list_displacement()};
+    exchange_->max(v, 5);
+    solver_.set_global_dt_inputs({v[0], v[1]}, v[4]);
     output_failed_ = v[3] != 0.0;
     if (v[2] == 0.0) return std::nullopt;
     unsigned long long mine = ins ? ins->particle : ~0ull, first = 0;

@@ -164,6 +164,7 @@ void Exchange<D>::redistribute(Solver<D>& s) {
     halo.insert(halo.end(), halo_in[k].begin(), halo_in[k].end());
   }
   s.rebuild(keep, arrivals, halo);
+  plan_nbrs_ = nbrs_;
   initial_ = false;
 }
 
@@ -181,21 +182,21 @@ void Exchange<D>::begin_refresh(Solver<D>& s, int group) {
   if (pending_group_ >= 0) throw std::logic_error("halo refresh started while another is in flight");
   CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[refresh_phase(group)]};
   const int gs = Solver<D>::group_size(group);
-  const std::size_t nn = nbrs_.size();
+  const std::size_t nn = plan_nbrs_.size();
   refresh_out_.resize(nn);
   refresh_in_.resize(nn);
   refresh_req_.assign(2 * nn, MPI_REQUEST_NULL);
   const int tag = 300 + group;
   for (std::size_t k = 0; k < nn; ++k) {
     refresh_in_[k].resize(recv_[k].size() * static_cast<std::size_t>(gs));
-    MPI_Irecv(refresh_in_[k].data(), static_cast<int>(refresh_in_[k].size()), MPI_DOUBLE, nbrs_[k], tag, comm_,
+    MPI_Irecv(refresh_in_[k].data(), static_cast<int>(refresh_in_[k].size()), MPI_DOUBLE, plan_nbrs_[k], tag, comm_,
               &refresh_req_[k]);
   }
   for (std::size_t k = 0; k < nn; ++k) {
     auto& out = refresh_out_[k];
     out.resize(send_[k].size() * static_cast<std::size_t>(gs));
     for (std::size_t p = 0; p < send_[k].size(); ++p) s.pack(group, send_[k][p], &out[p * gs]);
-    MPI_Isend(out.data(), static_cast<int>(out.size()), MPI_DOUBLE, nbrs_[k], tag, comm_, &refresh_req_[nn + k]);
+    MPI_Isend(out.data(), static_cast<int>(out.size()), MPI_DOUBLE, plan_nbrs_[k], tag, comm_, &refresh_req_[nn + k]);
   }
   pending_group_ = group;
 }
@@ -204,7 +205,7 @@ template <int D>
 void Exchange<D>::end_refresh(Solver<D>& s) {
   if (pending_group_ < 0) return;
   CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[refresh_phase(pending_group_)]};
-  const std::size_t nn = nbrs_.size();
+  const std::size_t nn = plan_nbrs_.size();
   std::vector<MPI_Status> st(refresh_req_.size());
   MPI_Waitall(static_cast<int>(refresh_req_.size()), refresh_req_.data(), st.data());
   const int gs = Solver<D>::group_size(pending_group_);
@@ -212,7 +213,7 @@ void Exchange<D>::end_refresh(Solver<D>& s) {
     int got = 0;
     MPI_Get_count(&st[k], MPI_DOUBLE, &got);
     if (static_cast<std::size_t>(got) != refresh_in_[k].size())
-      throw std::runtime_error("halo refresh from rank " + std::to_string(nbrs_[k]) + " has the wrong size");
+      throw std::runtime_error("halo refresh from rank " + std::to_string(plan_nbrs_[k]) + " has the wrong size");
     for (std::size_t p = 0; p < recv_[k].size(); ++p) s.unpack(pending_group_, recv_[k][p], &refresh_in_[k][p * gs]);
   }
   pending_group_ = -1;

@@ -76,6 +76,9 @@ class Exchange final : public Communicator<D> {
   // nbrs_[k]; recv_[k] lists where the fluid copies from nbrs_[k] live, in the order they were
   // sent. Ghost copies are in the halo but never refreshed.
   std::vector<std::vector<std::uint32_t>> send_, recv_;
+  // The neighbours send_/recv_ were made for (nbrs_ at the last redistribute): the boundaries may
+  // move in between (set_decomposition), and the refreshes keep to the plan until the next one.
+  std::vector<int> plan_nbrs_;
   std::size_t halo_count_ = 0;
   // The refresh in flight: its group, buffers and requests. Its sizes are known from the halo
   // plan, so a refresh is one round of messages.

@@ -304,6 +304,52 @@ void Solver<D>::sort_particles() {
   if (gather_form()) build_gather_lists();
   else build_half_list();
   select_active_ghosts();
+  for (int a = 0; a < D; ++a) {
+    x_build_[a].resize(fluid_idx_.size());
+    for (std::size_t q = 0; q < fluid_idx_.size(); ++q) x_build_[a][q] = x_[a][fluid_idx_[q]];
+  }
+  lists_valid_ = true;
+  list_age_ = 0;
+  ++list_builds_;
+}
+
+template <int D>
+double Solver<D>::list_displacement() const {
+  const std::size_t nf = fluid_idx_.size();
+  double m2 = 0;
+#pragma omp parallel for schedule(static) reduction(max : m2)
+  for (std::size_t q = 0; q < nf; ++q) {
+    double d2 = 0;
+    for (int a = 0; a < D; ++a) {
+      const double e = x_[a][fluid_idx_[q]] - x_build_[a][q];
+      d2 += e * e;
+    }
+    m2 = std::max(m2, d2);
+  }
+  return std::sqrt(m2);
+}
+
+template <int D>
+bool Solver<D>::keep_lists(const std::array<double, 3>& m, double dt) const {
+  // m: global max |u|², max |a|, max displacement since the build. 0.49: half the skin, less
+  // a margin for the rounding of the positions.
+  return gather_form() && lists_valid_ && list_age_ < max_list_age &&
+         m[2] + 0.5 * dt * std::sqrt(m[0]) < 0.49 * skin_;
+}
+
+template <int D>
+bool Solver<D>::rebuild_due() const {
+  if (!gather_form() || !lists_valid_) return true;
+  std::array<double, 3> m{};
+  if (global_dt_inputs_) {
+    m = {(*global_dt_inputs_)[0], (*global_dt_inputs_)[1], global_displacement_};
+  } else {
+    if (comm_) return true;  // no reduced inputs (not after a step): ranks could disagree
+    const auto d = dt_inputs();
+    m = {d[0], d[1], list_displacement()};
+  }
+  const double dt = p_.dt_fixed ? *p_.dt_fixed : dt_from({m[0], m[1]});
+  return !keep_lists(m, dt);
 }
 
 template <int D>
@@ -942,8 +988,34 @@ void Solver<D>::keep_inside_walls() {
 
 template <int D>
 double Solver<D>::step() {
-  if (comm_) comm_->redistribute(*this);
-  sort_particles();
+  double dt = 0;
+  if (gather_form()) {
+    // The dt inputs and the displacement since the build, global (reduced by the caller, or here).
+    std::array<double, 3> m{};
+    if (global_dt_inputs_) {
+      m = {(*global_dt_inputs_)[0], (*global_dt_inputs_)[1], global_displacement_};
+    } else {
+      const auto d = dt_inputs();
+      m = {d[0], d[1], list_displacement()};
+      if (comm_) comm_->max(m.data(), 3);  // one reduction for all three
+    }
+    dt = p_.dt_fixed ? *p_.dt_fixed : dt_from({m[0], m[1]});
+    if (keep_lists(m, dt)) {
+      ++list_age_;
+      refresh(group_state);  // the halo copies at t^n (their owners moved them last step)
+    } else {
+      if (comm_) comm_->redistribute(*this);
+      sort_particles();
+    }
+  } else {
+    if (comm_) comm_->redistribute(*this);
+    sort_particles();
+    if (p_.dt_fixed) dt = *p_.dt_fixed;
+    else if (global_dt_inputs_) dt = dt_from(*global_dt_inputs_);  // reduced by the caller
+    else dt = stable_dt();
+  }
+  global_dt_inputs_.reset();
+  global_displacement_ = 0;
   const std::uint32_t* FI = fluid_idx_.data();
   const std::size_t nf = fluid_idx_.size();
   // The loops over the fluid below are elementwise (one particle each): threaded, same bits.
@@ -956,11 +1028,6 @@ double Solver<D>::step() {
     }
     rho0_[i] = rho_[i];
   }
-  double dt = 0;
-  if (p_.dt_fixed) dt = *p_.dt_fixed;
-  else if (global_dt_inputs_) dt = dt_from(*global_dt_inputs_);  // reduced by the caller
-  else dt = stable_dt();
-  global_dt_inputs_.reset();
   const double c2 = p_.c0 * p_.c0;
 
   // Predictor: half step with the rates at t^n.
@@ -975,12 +1042,13 @@ double Solver<D>::step() {
 #pragma omp for schedule(static) nowait
     for (std::size_t q = 0; q < nf; ++q) {
       const std::uint32_t i = FI[q];
-      double d2 = 0;
+      double d2 = 0;  // |x^{n+1/2} - x at the build|²
       for (int a = 0; a < D; ++a) {
         const double dxa = 0.5 * dt * u0_[a][i];
         x_[a][i] = x0_[a][i] + dxa;
         u_[a][i] = u0_[a][i] + 0.5 * dt * acc_[a][i];
-        d2 += dxa * dxa;
+        const double e = x_[a][i] - x_build_[a][q];
+        d2 += e * e;
       }
       if (d2 > d2_mine) {
         d2_mine = d2;
@@ -997,7 +1065,8 @@ double Solver<D>::step() {
   }
   const std::uint32_t fastest = nf ? FI[fastest_q] : 0;
   // Checked on each rank's own particles, with no reduction: a particle that outran the
-  // neighbour-list skin makes the step invalid, and check_stability reports it (exit 3).
+  // neighbour-list skin since the build (only possible in the step right after one, see
+  // keep_lists) makes the step invalid, and check_stability reports it (exit 3).
   skin_violation_ = std::sqrt(disp2) > 0.5 * skin_ ? std::optional<std::uint64_t>(gid(fastest)) : std::nullopt;
   refresh(group_state);
   if (!solids_.empty()) place_solids(t_ + 0.5 * dt, false);  // the solids at the corrector's stage
@@ -1064,7 +1133,7 @@ std::optional<Instability> Solver<D>::check_stability() {
   if (skin_violation_) {
     // the storage may have been re-sorted since: find the particle by its id
     for (const std::uint32_t i : fluid_idx_)
-      if (gid(i) == *skin_violation_) consider(i, "a particle outran the neighbour-list skin in half a step");
+      if (gid(i) == *skin_violation_) consider(i, "a particle outran the neighbour-list skin");
   }
   std::size_t excursions = 0;
   const double c0_2 = p_.c0 * p_.c0;

@@ -123,7 +123,26 @@ class Solver {
   // global maxima back with set_global_dt_inputs; the next step() then makes no reduction of its
   // own. Valid until the state changes: only for the step that follows.
   std::array<double, 2> dt_inputs() const;
-  void set_global_dt_inputs(const std::array<double, 2>& m) { global_dt_inputs_ = m; }
+  // displacement: the global maximum of list_displacement(), reduced with them (0 right after a
+  // build, e.g. a restart).
+  void set_global_dt_inputs(const std::array<double, 2>& m, double displacement = 0) {
+    global_dt_inputs_ = m;
+    global_displacement_ = displacement;
+  }
+  // --- neighbour lists kept across steps (gather form) ---
+  // The largest distance an owned fluid particle moved since the lists were built (this rank's).
+  // A step keeps the lists while, with the global maximum D of it, D + dt |u|max / 2 (the
+  // predictor's move) stays below half the skin: no pair within the support at either stage was
+  // beyond support + skin at the build. Every rank decides from the same global maxima, so every
+  // rank rebuilds (migrates, re-sorts, rebuilds the lists) at the same step, whatever the
+  // decomposition; and at least every max_list_age steps. With solids: every step.
+  double list_displacement() const;
+  // Whether the next step() rebuilds (from the inputs set_global_dt_inputs gave, or this rank's
+  // own on one rank). A checkpoint is written only before such a step: the restart then builds
+  // from the same positions as the uninterrupted run, and sums in the same order.
+  bool rebuild_due() const;
+  std::int64_t list_builds() const { return list_builds_; }
+  static constexpr int max_list_age = 50;
   // The bound a fixed dt is checked against (at rest, before the run); sets `which` to its name.
   double fixed_dt_bound(std::string* which) const;
 
@@ -300,6 +319,13 @@ class Solver {
   std::int64_t steps_ = 0;
   double max_acc_ = 0;
   std::optional<std::array<double, 2>> global_dt_inputs_;  // see set_global_dt_inputs
+  double global_displacement_ = 0;
+  // the positions of the owned fluid at the last build, by position in fluid_idx_
+  std::array<std::vector<double>, D> x_build_;
+  bool lists_valid_ = false;
+  int list_age_ = 0;  // steps since the last build
+  std::int64_t list_builds_ = 0;
+  bool keep_lists(const std::array<double, 3>& m, double dt) const;
   std::uint64_t wall_reflections_ = 0;
 
   // solids (empty for a case without them: nothing below is touched in the step loop)
