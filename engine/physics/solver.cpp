@@ -394,44 +394,39 @@ void Solver<D>::build_gather_lists() {
   // through the stencil rows in ascending storage order. Summing over this list in its order is
   // the order of the half list's scatter (the pairs (k, i) as k ascends, then (i, j) as j
   // ascends), and it is each particle's alone: any thread count gives the same bits.
-  // Each thread fills its own buffer for its contiguous share of the particles (a static
-  // schedule), then the buffers are copied to their places in particle order.
+  // Two passes, counting then filling in place: no per-thread buffer doubles the lists' memory at
+  // the peak (a build is rare once the lists are kept across steps).
   const double rv = verlet_radius();
   const double rv2 = rv * rv;
   const std::size_t nf = fluid_idx_.size();
   gl_off_.assign(nf + 1, 0);
-  thread_lists_.resize(static_cast<std::size_t>(omp_get_max_threads()));
-#pragma omp parallel
-  {
-    auto& buf = thread_lists_[static_cast<std::size_t>(omp_get_thread_num())];
-    buf.clear();
-    std::size_t q_first = nf;
-#pragma omp for schedule(static)
-    for (std::size_t q = 0; q < nf; ++q) {
-      if (q_first == nf) q_first = q;
-      const std::uint32_t i = fluid_idx_[q];
-      const std::size_t before = buf.size();
-      double xi[D];
-      for (int a = 0; a < D; ++a) xi[a] = x_[a][i];
-      for_each_neighbour_range(cells_.cell[i], [&](std::uint32_t b, std::uint32_t e) {
-        for (std::uint32_t j = b; j < e; ++j) {
-          double r2 = 0;
-          for (int a = 0; a < D; ++a) {
-            const double d = xi[a] - x_[a][j];
-            r2 += d * d;
-          }
-          if (r2 < rv2 && j != i) buf.push_back(j);
+  auto each_candidate = [&](std::uint32_t i, auto&& fn) {
+    double xi[D];
+    for (int a = 0; a < D; ++a) xi[a] = x_[a][i];
+    for_each_neighbour_range(cells_.cell[i], [&](std::uint32_t b, std::uint32_t e) {
+      for (std::uint32_t j = b; j < e; ++j) {
+        double r2 = 0;
+        for (int a = 0; a < D; ++a) {
+          const double d = xi[a] - x_[a][j];
+          r2 += d * d;
         }
-      });
-      gl_off_[q + 1] = static_cast<std::uint32_t>(buf.size() - before);
-    }
-    // the implicit barrier of the loop: every count is in
-#pragma omp single
-    {
-      for (std::size_t q = 0; q < nf; ++q) gl_off_[q + 1] += gl_off_[q];
-      gl_j_.resize(gl_off_[nf]);
-    }
-    if (q_first < nf) std::copy(buf.begin(), buf.end(), gl_j_.begin() + gl_off_[q_first]);
+        if (r2 < rv2 && j != i) fn(j);
+      }
+    });
+  };
+#pragma omp parallel for schedule(dynamic, 256)
+  for (std::size_t q = 0; q < nf; ++q) {
+    std::uint32_t c = 0;
+    each_candidate(fluid_idx_[q], [&](std::uint32_t) { ++c; });
+    gl_off_[q + 1] = c;
+  }
+  for (std::size_t q = 0; q < nf; ++q) gl_off_[q + 1] += gl_off_[q];
+  gl_j_.resize(gl_off_[nf]);
+  gl_j_.shrink_to_fit();
+#pragma omp parallel for schedule(dynamic, 256)
+  for (std::size_t q = 0; q < nf; ++q) {
+    std::uint32_t* out = gl_j_.data() + gl_off_[q];
+    each_candidate(fluid_idx_[q], [&](std::uint32_t j) { *out++ = j; });
   }
 }
 
@@ -645,12 +640,10 @@ void Solver<D>::density_gradient_gather() {
   std::array<const double*, D> X;
   for (int a = 0; a < D; ++a) X[a] = x_[a].data();
   const double* R = rho_.data();
-  // The pairs within the support, and their distances, are kept for the force pass.
+  // The distance of each pair within the support is kept for the force pass (-1 for a pair of
+  // the list beyond it), beside the list.
   const std::size_t nf = fluid_idx_.size();
-  nbr_j_.resize(gl_j_.size());
   nbr_r_.resize(gl_j_.size());
-  nb_end_.resize(nf);
-  std::uint32_t* NJ = nbr_j_.data();
   double* NR = nbr_r_.data();
   const std::uint32_t* GJ = gl_j_.data();
   const std::uint32_t* GO = gl_off_.data();
@@ -663,7 +656,6 @@ void Solver<D>::density_gradient_gather() {
     double xi[D];
     for (int a = 0; a < D; ++a) xi[a] = X[a][i];
     const double rho_i = R[i];
-    std::uint32_t count = GO[q];
     for (std::uint32_t m = GO[q]; m < GO[q + 1]; ++m) {
       const std::uint32_t j = GJ[m];
       double r[D];  // r_ij
@@ -672,11 +664,12 @@ void Solver<D>::density_gradient_gather() {
         r[a] = xi[a] - X[a][j];
         r2 += r[a] * r[a];
       }
-      if (r2 >= s2) continue;
+      if (r2 >= s2) {
+        NR[m] = -1;
+        continue;
+      }
       const double rr = std::sqrt(r2);
-      NJ[count] = j;
-      NR[count] = rr;
-      ++count;
+      NR[m] = rr;
       const double F = K.grad_factor(rr);
       const double V_j = Vol[j];
       const double w = terms::renormalisation_weight(F, V_j);
@@ -693,7 +686,6 @@ void Solver<D>::density_gradient_gather() {
         ai[NB + D + a] += f * r[a];
       }
     }
-    nb_end_[q] = count;
     double g[D], nrm[D];
     finish_gradient<D>(ai, lambda_[i], g, nrm);
     for (int a = 0; a < D; ++a) {
@@ -834,10 +826,9 @@ void Solver<D>::force_pass() {
   // δ diffusion (before δ h c), near-surface flag.
   constexpr int NF = 3 * D + 3;
   constexpr int AP = 0, AV = D, SH = 2 * D, DIV = 3 * D, DIF = 3 * D + 1, NEAR = 3 * D + 2;
-  const std::uint32_t* NJ = nbr_j_.data();
+  const std::uint32_t* GJ = gl_j_.data();
   const double* NR = nbr_r_.data();
   const std::uint32_t* GO = gl_off_.data();
-  const std::uint32_t* NE = nb_end_.data();
   const std::uint32_t* FI = fluid_idx_.data();
   const std::size_t nf = fluid_idx_.size();
   double max_acc = 0;
@@ -852,9 +843,10 @@ void Solver<D>::force_pass() {
       gi[a] = Gr[a][i];
     }
     const double rho_i = R[i], p_i = P[i];
-    for (std::uint32_t m = GO[q]; m < NE[q]; ++m) {
-      const std::uint32_t j = NJ[m];
+    for (std::uint32_t m = GO[q]; m < GO[q + 1]; ++m) {
       const double rr = NR[m];
+      if (rr < 0) continue;  // beyond the support now
+      const std::uint32_t j = GJ[m];
       double r[D];  // r_ij
       for (int a = 0; a < D; ++a) r[a] = xi[a] - X[a][j];
       const double r2 = rr * rr;

@@ -299,10 +299,9 @@ class Solver {
   std::vector<std::uint32_t> verlet_off_, verlet_j_;  // half list per step, radius support + skin
   // Gather form: the full Verlet list of owned fluid particle fluid_idx_[q] is
   // gl_j_[gl_off_[q] .. gl_off_[q+1]), every local particle within support + skin but itself, in
-  // ascending storage order (the canonical order). Its pairs within the support, found by the
-  // density-gradient pass, are nbr_j_/nbr_r_[gl_off_[q] .. nb_end_[q]).
-  std::vector<std::uint32_t> gl_off_, gl_j_, nb_end_;
-  std::vector<std::vector<std::uint32_t>> thread_lists_;  // per-thread scratch of build_gather_lists
+  // ascending storage order (the canonical order). nbr_r_[m] is the distance of pair gl_j_[m]
+  // when the density-gradient pass found it within the support, else -1 (the force pass skips it).
+  std::vector<std::uint32_t> gl_off_, gl_j_;
   std::vector<std::uint8_t> need_;                   // owned fluid: its sums are wanted
   std::vector<std::uint32_t> fluid_end_;             // per cell: end of its fluid (fluid first)
   // active ghosts (sorted index) and the fluid near each one's node: gnode_j_[gnode_off_[q] ..)

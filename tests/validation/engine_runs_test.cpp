@@ -11,6 +11,7 @@
 #include <map>
 #include <sstream>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -117,6 +118,36 @@ TEST(Cli, BadInputNamesThePathAndExits2) {
   EXPECT_EQ(r3.code, 2);
   EXPECT_EQ(sh(engine + " run").code, 2);
   EXPECT_EQ(sh(engine + " frobnicate x.json").code, 2);
+}
+
+// --threads N (issue 15): refused unless an integer in [1, 4096] and outside run; its value, else
+// OMP_NUM_THREADS, else 1, is summary.json's threads_per_rank and every telemetry row's threads.
+TEST(Cli, ThreadsFlagAndItsDefault) {
+  const std::string c = (cases / "still_water_2d.json").string();
+  for (const char* bad : {"0", "-1", "two", "5000", ""}) {
+    const auto r = sh(engine + " run " + c + " --out /tmp/x --threads '" + bad + "'");
+    EXPECT_EQ(r.code, 2) << bad;
+    EXPECT_NE(r.output.find("--threads"), std::string::npos) << r.output;
+  }
+  EXPECT_EQ(sh(engine + " check " + c + " --threads 2").code, 2);
+  const std::string sets = "--set time.end=0.01 --set output.snapshot_interval=0";
+  for (const auto& [env, flag, want] : {std::tuple{"OMP_NUM_THREADS=3", "--threads 2", 2},
+                                        std::tuple{"OMP_NUM_THREADS=3", "", 3}, std::tuple{"", "", 1}}) {
+    const fs::path out = fresh_dir("threads");
+    const auto r = sh(std::string("env -u OMP_NUM_THREADS ") + env + " " + engine + " run " + c + " --out " +
+                      out.string() + " --quiet " + sets + " " + flag);
+    ASSERT_EQ(r.code, 0) << r.output;
+    EXPECT_EQ(read_json(out / "summary.json")["threads_per_rank"], want) << env << " " << flag;
+    std::ifstream tel(out / "telemetry.ndjson");
+    std::string line;
+    int rows = 0;
+    while (std::getline(tel, line)) {
+      EXPECT_EQ(nlohmann::json::parse(line)["ranks"][0]["threads"], want);
+      ++rows;
+    }
+    EXPECT_GT(rows, 0);
+    fs::remove_all(out);
+  }
 }
 
 TEST(Cli, FixedDtAboveTheBoundIsRefusedBeforeTheRun) {
