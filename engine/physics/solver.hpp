@@ -126,7 +126,26 @@ class Solver {
   // global maxima back with set_global_dt_inputs; the next step() then makes no reduction of its
   // own. Valid until the state changes: only for the step that follows.
   std::array<double, 2> dt_inputs() const;
-  void set_global_dt_inputs(const std::array<double, 2>& m) { global_dt_inputs_ = m; }
+  // displacement: the global maximum of list_displacement(), reduced with them (0 right after a
+  // build, e.g. a restart).
+  void set_global_dt_inputs(const std::array<double, 2>& m, double displacement = 0) {
+    global_dt_inputs_ = m;
+    global_displacement_ = displacement;
+  }
+  // --- neighbour lists kept across steps (gather form) ---
+  // The largest distance an owned fluid particle moved since the lists were built (this rank's).
+  // A step keeps the lists while, with the global maximum D of it, D + dt |u|max / 2 (the
+  // predictor's move) stays below half the skin: no pair within the support at either stage was
+  // beyond support + skin at the build. Every rank decides from the same global maxima, so every
+  // rank rebuilds (migrates, re-sorts, rebuilds the lists) at the same step, whatever the
+  // decomposition; and at least every max_list_age steps. With solids: every step.
+  double list_displacement() const;
+  // Whether the next step() rebuilds (from the inputs set_global_dt_inputs gave, or this rank's
+  // own on one rank). A checkpoint is written only before such a step: the restart then builds
+  // from the same positions as the uninterrupted run, and sums in the same order.
+  bool rebuild_due() const;
+  std::int64_t list_builds() const { return list_builds_; }
+  static constexpr int max_list_age = 50;
   // The bound a fixed dt is checked against (at rest, before the run); sets `which` to its name.
   double fixed_dt_bound(std::string* which) const;
 
@@ -208,6 +227,10 @@ class Solver {
   [[gnu::noinline]] void ghost_pass_solids();  // the tank's and the solids' ghosts
   // Renormalised density gradient <∇ρ>^L, L_i and the free-surface indicator λ_i of every fluid particle.
   void density_gradient_pass();
+  // Whether the pair passes run in gather form (each owned fluid particle sums over its own full
+  // neighbour list, threaded): every case without solids. With solids the passes keep the half
+  // list with Newton's-third-law scatter (force_pass_solids, solver_solids.cpp), on one thread.
+  bool gather_form() const { return solids_.empty(); }
 
   static constexpr std::uint64_t ghost_bit = std::uint64_t{1} << 62;
 
@@ -229,7 +252,11 @@ class Solver {
     if (comm_) comm_->refresh(*this, group);
   }
   template <bool Delta, bool Shift>
-  void force_pass();
+  void force_pass();  // gather form (no solids)
+  void density_gradient_scatter();  // half list, scatter (with solids)
+  void density_gradient_gather();   // full lists, gather, threaded (without solids)
+  void build_half_list();           // the half Verlet list of the scatter form
+  void build_gather_lists();        // the full Verlet list of every owned fluid particle
   template <bool Delta, bool Shift>
   void force_pass_solids();  // force_pass and the fluid's force on each solid (solver_solids.cpp)
   template <bool Delta, bool Shift>
@@ -291,6 +318,11 @@ class Solver {
   // pairs (k, j), j after k, within the support: nbr_j_/nbr_r_[nbr_off_[k] .. nbr_off_[k+1])
   std::vector<std::uint32_t> nbr_off_, nbr_j_;
   std::vector<std::uint32_t> verlet_off_, verlet_j_;  // half list per step, radius support + skin
+  // Gather form: the full Verlet list of owned fluid particle fluid_idx_[q] is
+  // gl_j_[gl_off_[q] .. gl_off_[q+1]), every local particle within support + skin but itself, in
+  // ascending storage order (the canonical order). nbr_r_[m] is the distance of pair gl_j_[m]
+  // when the density-gradient pass found it within the support, else -1 (the force pass skips it).
+  std::vector<std::uint32_t> gl_off_, gl_j_;
   std::vector<std::uint8_t> need_;                   // owned fluid: its sums are wanted
   std::vector<std::uint32_t> fluid_end_;             // per cell: end of its fluid (fluid first)
   // active ghosts (sorted index) and the fluid near each one's node: gnode_j_[gnode_off_[q] ..)
@@ -307,6 +339,13 @@ class Solver {
   std::int64_t steps_ = 0;
   double max_acc_ = 0;
   std::optional<std::array<double, 2>> global_dt_inputs_;  // see set_global_dt_inputs
+  double global_displacement_ = 0;
+  // the positions of the owned fluid at the last build, by position in fluid_idx_
+  std::array<std::vector<double>, D> x_build_;
+  bool lists_valid_ = false;
+  int list_age_ = 0;  // steps since the last build
+  std::int64_t list_builds_ = 0;
+  bool keep_lists(const std::array<double, 3>& m, double dt) const;
   std::uint64_t wall_reflections_ = 0;
 
   // solids (empty for a case without them: nothing below is touched in the step loop)
