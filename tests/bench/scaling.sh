@@ -97,34 +97,10 @@ launch() {  # launch R: the command prefix that starts R ranks
   fi
 }
 
-# The --set overrides of one run: geometry from the mode and size (python for the arithmetic).
+# The --set overrides of one run and its record: one definition, in perf_model.py.
+model=$here/tests/bench/perf_model.py
 sets_for() {  # sets_for MODE SIZE RANKS
-  /usr/bin/python3 - "$1" "$2" "$3" "$steps" "$dx_weak" "$case_kind" <<'PY'
-import math, sys
-mode, size, ranks, steps, dx_weak, kind = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), float(sys.argv[5]), sys.argv[6]
-d, height, flume_len = 0.7, 1.0, 19.65          # the Stokes flume's depth, tank height, water length
-c0 = 10 * math.sqrt(9.81 * d)
-if mode == "weak":
-    dx = dx_weak
-    L = ranks * size * dx * dx / d
-    grid = f"[{ranks},1]"
-else:
-    L = flume_len
-    dx = math.sqrt(L * d / size)
-    grid = '"auto"'
-dt = 0.2 * 1.5 * dx / c0                         # a fifth of the acoustic bound's 2.5x margin
-s = [f"particle_spacing={dx:.9g}", f"time.dt={dt:.9g}", f"time.end={steps * dt * (1 + 0.5 / steps):.9g}",
-     "output.snapshot_interval=0", f"output.gauge_interval={steps * dt * 10:.9g}", "gauges=[]",
-     f"decomposition.grid={grid}", "load_balance.measure=particles", "load_balance.initial=true",
-     "load_balance.tolerance=0.001", f"load_balance.interval={steps + 10}"]
-if kind == "flume":
-    s += [f"tank.max.0={L:.9g}", f"fluid_blocks.0.max.0={L:.9g}",
-          f"sponge.from={0.765 * L:.9g}", f"sponge.to={L:.9g}"]   # the flume's sponge: its last 23.5 %
-else:  # still water, the flume's shape without paddle or sponge
-    s += [f"tank.min=[0,0]", f"tank.max=[{L:.9g},{height}]", f"fluid_blocks=[{{\"min\":[0,0],\"max\":[{L:.9g},{d}]}}]",
-          f"fluid.sound_speed={{\"factor\":10,\"reference_height\":{d}}}"]
-print("\n".join(s))
-PY
+  /usr/bin/python3 "$model" sets "$1" "$2" "$3" "$steps" "$dx_weak" "$case_kind"
 }
 
 case_file=$here/engine/cases/stokes_flume_2d.json
@@ -158,38 +134,9 @@ for rep in $(seq "$repeat"); do
         echo "  $m $n on $r ranks FAILED (see $dir.log)"; tail -3 "$dir.log"; continue
       fi
       t1=$(date +%s.%N)
-      /usr/bin/python3 - "$dir" "$m" "$n" "$r" "$rep" "$load" "$t0" "$t1" >> "$out/scaling.json.tmp" <<'PY'
-import json, sys
-d, mode, size, ranks, rep, load, t0, t1 = sys.argv[1:]
-s = json.load(open(f"{d}/summary.json"))
-# Halo copies per rank and per-step SPH CPU times, from the telemetry (steps after the first:
-# the first step also carries the initial build).
-halo, cpu_steps, fluid = [0] * int(ranks), [], [0] * int(ranks)
-n_rec = 0
-for line in open(f"{d}/telemetry.ndjson"):
-    rec = json.loads(line)
-    n_rec += 1
-    if n_rec == 1: continue
-    cpu_steps.append([r["sph_cpu"] for r in rec["ranks"]])
-    for r in rec["ranks"]:
-        halo[r["rank"]] = max(halo[r["rank"]], r["n_halo"])
-        fluid[r["rank"]] = r["n_fluid"]
-first = json.loads(open(f"{d}/telemetry.ndjson").readline())
-rc = s["resolved_case"]
-print(json.dumps({
-    "mode": mode, "size": int(size), "ranks": int(ranks), "rep": int(rep), "load_avg_start": float(load),
-    "dx": rc["particle_spacing"], "grid": rc.get("decomposition", {}).get("grid"),
-    "steps": s["steps"], "n_fluid": s["n_fluid"], "n_wall": s["n_wall"],
-    "step_loop_time_s": s["step_loop_time_s"], "wall_time_s": s["wall_time_s"], "run_s": float(t1) - float(t0),
-    "critical_path_s": s["load_balance"]["critical_path_s"],
-    "first_step_cpu_max": max(r["sph_cpu"] for r in first["ranks"]),
-    "per_rank": [{"rank": r["rank"], "sph_time": r["sph_time"], "sph_cpu": r["sph_cpu"], "comm_time": r["comm_time"],
-                  "comm_phases": r["comm_phases"], "n_fluid": fluid[r["rank"]] or r["n_fluid"], "n_halo": halo[r["rank"]],
-                  "n_wall": first["ranks"][r["rank"]]["n_wall"],
-                  "bounds": first["ranks"][r["rank"]]["bounds"]} for r in s["per_rank"]],
-    "step_cpu": cpu_steps,
-}))
-PY
+      /usr/bin/python3 "$model" record "$dir" \
+        "{\"mode\": \"$m\", \"size\": $n, \"rep\": $rep, \"load_avg_start\": $load, \"run_s\": $(awk "BEGIN{print $t1 - $t0}")}" \
+        >> "$out/scaling.json.tmp"
       echo "  $m $n on $r ranks: $(/usr/bin/python3 -c "import json,sys; r=json.loads(open(sys.argv[1]).readlines()[-1]); print(f\"{r['n_fluid']} fluid, {r['steps']} steps, loop {r['step_loop_time_s']:.2f} s, critical path {r['critical_path_s']:.2f} s\")" "$out/scaling.json.tmp") (load $load)"
     done
   done
