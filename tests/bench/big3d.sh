@@ -36,17 +36,21 @@ tv = dict(l.strip().split(": ", 1) for l in open(f"{out}/time_v.txt") if ": " in
 rss_kib = int(tv["Maximum resident set size (kbytes)"])
 tel = [json.loads(l) for l in open(f"{out}/run/telemetry.ndjson")]
 per_step = [t["ranks"][0]["sph_time"] + t["ranks"][0]["comm_time"] for t in tel]
+cpu_step = [t["ranks"][0]["sph_cpu"] for t in tel]
 wall = s["wall_time_s"]; loop = s["step_loop_time_s"]
 n = s["n_fluid"]
 print(f"fluid {n:,}, ghosts {s['n_wall']:,}, steps {s['steps']}, dt {tel[0]['dt']:.4g} s")
 print(f"process wall {t1 - t0:.1f} s: setup {t1 - t0 - wall:.1f} s, step loop {loop:.1f} s, final snapshot + summary {wall - loop:.1f} s")
 print(f"time per step {loop / s['steps']:.2f} s (steps: " + ", ".join(f"{x:.2f}" for x in per_step) + " s); "
       f"{s['core_us_per_particle_step']:.2f} core-us per particle-step")
+print(f"CPU time per step {sum(cpu_step) / len(cpu_step):.2f} s (" + ", ".join(f"{x:.2f}" for x in cpu_step) + " s): "
+      f"{sum(cpu_step) / len(cpu_step) / n * 1e6:.2f} CPU-us per particle-step (the load shares the core: wall > CPU)")
 print(f"peak RSS {rss_kib / 1024:.0f} MiB (/usr/bin/time -v) = {rss_kib * 1024 / n:.0f} B per fluid particle; "
       f"engine's own peak_rss_mib {s['peak_rss_mib']:.0f}; user {tv['User time (seconds)']} s, sys {tv['System time (seconds)']} s")
 json.dump({"n_fluid": n, "n_wall": s["n_wall"], "steps": s["steps"], "dt": tel[0]["dt"], "dx": s["resolved_case"]["particle_spacing"],
            "wall_time_s": wall, "setup_s": t1 - t0 - wall, "step_loop_time_s": loop, "process_wall_s": t1 - t0,
-           "step_s": per_step, "core_us_per_particle_step": s["core_us_per_particle_step"],
+           "step_s": per_step, "step_cpu_s": cpu_step, "core_us_per_particle_step": s["core_us_per_particle_step"],
+           "cpu_us_per_particle_step": sum(cpu_step) / len(cpu_step) / n * 1e6, "load_avg": open("/proc/loadavg").read().split()[:3],
            "peak_rss_kib": rss_kib}, open(f"{out}/big3d.json", "w"), indent=1)
 print(f"record: {out}/big3d.json")
 PY

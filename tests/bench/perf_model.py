@@ -5,7 +5,7 @@
       compiles and runs tests/bench/pingpong.cpp (2 ranks, and 16 oversubscribed), then runs the
       engine on a still-water tank of the Stokes flume's depth (0.7 m of water, 1.4 m long) at
       three spacings on the grids [1,1], [2,1], [1,2] and [2,2]; writes OUT/calibration.json.
-  perf_model.py predict --calibration FILE [--scaling FILE]... [--big3d FILE] [--json FILE]
+  perf_model.py predict --calibration FILE [--scaling FILE]... [--big3d FILE --big3d-coarse FILE] [--json FILE]
       fits the model, validates it against the scaling.sh runs given (critical path, halo
       sizes, and the 2-rank wall time per step), predicts the seed's weak and strong scaling
       (§5.4, Figs. 21-22) at 60..1,920 ranks, and the wall time and core-hours of the seed's 3D
@@ -50,6 +50,7 @@ DEPTH, HEIGHT, FLUME_LEN = 0.7, 1.0, 19.65  # Stokes flume: still-water depth, t
 LAYERS = 3                                  # ghost layers: ceil(2h / dx) with h = 1.5 dx
 SEED_RANKS = [60, 120, 240, 480, 960, 1920]
 QUIET_CV = 0.02  # an assumed step-to-step noise for a dedicated node (sensitivity column only)
+QUIET = {"cv": QUIET_CV, "tel_interval": 100}  # ... and telemetry.interval = 100 (a case key)
 SEED_WEAK = {30000: 0.73, 100000: 0.86, 200000: 0.92}      # Fig. 21, e_w at 1,920 cores
 SEED_STRONG = {2400000: 0.72, 15000000: 0.89, 38400000: 0.93}  # Fig. 22, e_s at 1,920 cores
 
@@ -184,9 +185,10 @@ def lstsq(rows, ys):
     return coef, pred
 
 
-def fit(cal):
+def fit(cal, extra_pingpong=()):
     p = {}
-    ping2, ping16 = cal["pingpong"]["2"], cal["pingpong"]["16"]
+    ping2 = cal["pingpong"]["2"] + [json.load(open(f)) for f in extra_pingpong]
+    ping16 = cal["pingpong"]["16"]
     p["alpha_s"] = min(x["latency_s"] for x in ping2)
     p["beta_Bps"] = max(x["bandwidth_Bps"] for x in ping2)
     p["alpha_oversubscribed_s"] = min(x["latency_s"] for x in ping16)
@@ -195,6 +197,9 @@ def fit(cal):
     runs = [r for r in tel_runs if r["ranks"] <= 4]
     # Compute: per rank and step, T_c = c_f n_f + c_w n_w + c_h n_h (µs), least squares in
     # relative error (each rank-run weighs the same; an intercept came out negative, so none).
+    # In these tanks the ghosts go nearly in proportion with the fluid, so under the shared
+    # machine's noise c_w can come out negative: then it is dropped (c_w = 0, the walls' cost
+    # folded into c_f, which overstates the cost of the seed's larger, relatively wall-poorer cases).
     rows, ys = [], []
     for r in runs:
         for q in r["per_rank"]:
@@ -202,8 +207,11 @@ def fit(cal):
             rows.append([q["n_fluid"] / y, q["n_wall"] / y, q["n_halo"] / y])
             ys.append(1.0)
     coef, pred = lstsq(rows, ys)
+    p["wall_term_dropped"] = bool(coef[1] < 0)
+    if coef[1] < 0:
+        coef2, pred = lstsq([[x[0], x[2]] for x in rows], ys)
+        coef = [coef2[0], 0.0, coef2[1]]
     p["cf_us"], p["cw_us"], p["ch_us"] = (float(c) for c in coef)
-    ys = [1.0] * len(pred)
     p["compute_fit_rms_rel"] = float(math.sqrt(statistics.mean(((a - b) / b) ** 2 for a, b in zip(pred, ys))))
     # Halo geometry. [1,2]: one horizontal face the tank's width long (+ both side walls): a, b_s.
     # [2,1]: one vertical face the water's depth long (+ the floor): b_v with that a.
@@ -289,7 +297,7 @@ def ranks_2d(p, K, M, Lx, Ly, dx, floor=True, sides=True):
     return out
 
 
-def step_time(p, ranks, P, D=2, lb_interval=10, alpha=None, beta=None, noise=True, telemetry=True, cv=None):
+def step_time(p, ranks, P, D=2, lb_interval=10, alpha=None, beta=None, noise=True, telemetry=True, cv=None, tel_interval=1):
     """Model step time (s) and its terms, for per-rank counts `ranks` on P ranks."""
     alpha = p["alpha_s"] if alpha is None else alpha
     beta = p["beta_Bps"] if beta is None else beta
@@ -302,7 +310,7 @@ def step_time(p, ranks, P, D=2, lb_interval=10, alpha=None, beta=None, noise=Tru
     lg = math.ceil(math.log2(P)) if P > 1 else 0
     red = 2 * lg * alpha
     lb = (lg * alpha + P * (1 + 2 * D) * 8 / beta) / lb_interval if P > 1 else 0.0
-    tel = p["tau_telemetry_s"] * P if telemetry else 0.0
+    tel = p["tau_telemetry_s"] * P / tel_interval if telemetry else 0.0
     nz = (p["noise_cv"] if cv is None else cv) * comp * expected_max_normal(P) if noise else 0.0
     terms = {"compute": comp - halo_extra, "halo_compute": halo_extra, "latency": msgs, "bandwidth": byts,
              "reduction": red, "balancer": lb, "telemetry": tel, "noise": nz}
@@ -331,11 +339,11 @@ def limiting(terms):
 
 def predict(args):
     cal = json.load(open(args.calibration))
-    p = fit(cal)
+    p = fit(cal, args.pingpong or ())
     out = {"parameters": p}
     P = print
     P("## Calibrated parameters (this machine)")
-    P(f"compute per rank-step: fluid {p['cf_us']:.3f} + wall ghost {p['cw_us']:.3f} + "
+    P(f"compute per rank-step: fluid {p['cf_us']:.3f} + wall ghost {p['cw_us']:.3f}{' (dropped: negative)' if p['wall_term_dropped'] else ''} + "
       f"halo copy {p['ch_us']:.3f} µs per particle (fit rms {p['compute_fit_rms_rel']:.1%} over "
       f"{sum(r['ranks'] for r in cal['runs'] if r['ranks'] <= 4)} rank-runs; load {p['calibration_load'][0]:.1f}-{p['calibration_load'][1]:.1f})")
     P(f"halo per face: {p['halo_a']:.2f} x length/dx (vertical faces: {p['halo_a_vertical']:.2f}) + {p['halo_b_floor']:.0f} at the floor "
@@ -395,33 +403,35 @@ def predict(args):
     # --- the seed's scaling tests
     res = {"weak": {}, "strong": {}}
     P("\n## Predicted weak scaling (Fig. 21): e_w = T(60) / T(P), the flume at dx = 0.004 m split [P, 1]")
-    P(f"| per rank | " + " | ".join(str(x) for x in SEED_RANKS) + f" | seed at 1,920 | limiting term at 1,920 | 1,920 with cv {QUIET_CV} | "
-      "1,920 without noise | α for the seed's e_w |")
-    P("|---|" + "---|" * len(SEED_RANKS) + "---|---|---|---|---|")
+    P(f"| per rank | " + " | ".join(str(x) for x in SEED_RANKS) + f" | seed at 1,920 | limiting terms at 1,920 | 1,920 with cv {QUIET_CV} | "
+      "1,920 without noise | 1,920, cv 0.02, telemetry every 100 steps | α for the seed's e_w |")
+    P("|---|" + "---|" * len(SEED_RANKS) + "---|---|---|---|---|---|")
     for n, seed in SEED_WEAK.items():
         T = {Pn: seed_weak(p, n, Pn) for Pn in SEED_RANKS}
         e = {Pn: T[60][0] / T[Pn][0] for Pn in SEED_RANKS}
         ab = break_even(lambda a: seed_weak(p, n, 60, alpha=a)[0] / seed_weak(p, n, 1920, alpha=a)[0], seed)
         eq = seed_weak(p, n, 60, cv=QUIET_CV)[0] / seed_weak(p, n, 1920, cv=QUIET_CV)[0]
         e0 = seed_weak(p, n, 60, noise=False)[0] / seed_weak(p, n, 1920, noise=False)[0]
+        eqt = seed_weak(p, n, 60, **QUIET)[0] / seed_weak(p, n, 1920, **QUIET)[0]
         res["weak"][n] = {"e": e, "terms_1920": T[1920][1], "step_s_1920": T[1920][0], "alpha_break_even_s": ab,
-                          "e_1920_quiet": eq, "e_1920_no_noise": e0}
+                          "e_1920_quiet": eq, "e_1920_no_noise": e0, "e_1920_quiet_tel100": eqt}
         P(f"| {n // 1000}T | " + " | ".join(f"{e[x]:.3f}" for x in SEED_RANKS) + f" | {seed} | {limiting(T[1920][1])} | "
-          f"{eq:.3f} | {e0:.3f} | {fmt_alpha(ab)} |")
+          f"{eq:.3f} | {e0:.3f} | {eqt:.3f} | {fmt_alpha(ab)} |")
     P("\n## Predicted strong scaling (Fig. 22): e_s = 60 T(60) / (P T(P)), the 19.65 m x 0.7 m flume, square subdomains")
-    P("| total | " + " | ".join(str(x) for x in SEED_RANKS) + f" | seed at 1,920 | limiting term at 1,920 | 1,920 with cv {QUIET_CV} | "
-      "1,920 without noise | α for the seed's e_s |")
-    P("|---|" + "---|" * len(SEED_RANKS) + "---|---|---|---|---|")
+    P("| total | " + " | ".join(str(x) for x in SEED_RANKS) + f" | seed at 1,920 | limiting terms at 1,920 | 1,920 with cv {QUIET_CV} | "
+      "1,920 without noise | 1,920, cv 0.02, telemetry every 100 steps | α for the seed's e_s |")
+    P("|---|" + "---|" * len(SEED_RANKS) + "---|---|---|---|---|---|")
     for N, seed in SEED_STRONG.items():
         T = {Pn: seed_strong(p, N, Pn) for Pn in SEED_RANKS}
         e = {Pn: 60 * T[60][0] / (Pn * T[Pn][0]) for Pn in SEED_RANKS}
         ab = break_even(lambda a: 60 * seed_strong(p, N, 60, alpha=a)[0] / (1920 * seed_strong(p, N, 1920, alpha=a)[0]), seed)
         eq = 60 * seed_strong(p, N, 60, cv=QUIET_CV)[0] / (1920 * seed_strong(p, N, 1920, cv=QUIET_CV)[0])
         e0 = 60 * seed_strong(p, N, 60, noise=False)[0] / (1920 * seed_strong(p, N, 1920, noise=False)[0])
+        eqt = 60 * seed_strong(p, N, 60, **QUIET)[0] / (1920 * seed_strong(p, N, 1920, **QUIET)[0])
         res["strong"][N] = {"e": e, "terms_1920": T[1920][1], "step_s_1920": T[1920][0], "alpha_break_even_s": ab,
-                            "e_1920_quiet": eq, "e_1920_no_noise": e0}
+                            "e_1920_quiet": eq, "e_1920_no_noise": e0, "e_1920_quiet_tel100": eqt}
         P(f"| {N / 1e6:g}M | " + " | ".join(f"{e[x]:.3f}" for x in SEED_RANKS) + f" | {seed} | {limiting(T[1920][1])} | "
-          f"{eq:.3f} | {e0:.3f} | {fmt_alpha(ab)} |")
+          f"{eq:.3f} | {e0:.3f} | {eqt:.3f} | {fmt_alpha(ab)} |")
     P("\nTerms at 1,920 ranks (ms per step):")
     P("| case | " + " | ".join(res["weak"][30000]["terms_1920"]) + " | total |")
     P("|---|" + "---|" * (len(res["weak"][30000]["terms_1920"]) + 1))
@@ -432,8 +442,8 @@ def predict(args):
     out["seed_scaling"] = res
 
     # --- the seed's big runs
-    if args.big3d:
-        out["big_runs"] = big_runs(p, json.load(open(args.big3d)), args, P)
+    if args.big3d and args.big3d_coarse:
+        out["big_runs"] = big_runs(p, json.load(open(args.big3d)), json.load(open(args.big3d_coarse)), P)
     if args.json:
         json.dump(out, open(args.json, "w"), indent=1, default=float)
 
@@ -458,17 +468,23 @@ def break_even(eff_of_alpha, target):
     return 0.5 * (lo + hi)
 
 
-def big_runs(p, b3, args, P):
+def big_runs(p, b3, b3c, P):
     """Wall time and core-hours of the seed's 3D dam break and its 18 M wedge."""
     res = {}
-    # 3D cost per fluid particle-step: measured at 1 M fluid (b3), corrected to the run's mean by
-    # the ratio of the whole 2 s run to its first steps at 0.05 m (the accuracy study against
-    # big3d.sh at 0.05 m: the walls the flow wets and the neighbour count change over the run).
-    c3 = b3["core_us_per_particle_step"] * args.flow_factor_3d
+    # 3D cost per particle-step: c_f3 n_f + c_w3 n_w fitted on two big3d.sh runs (first steps, CPU
+    # time), the 1 M-fluid one (b3) and a coarse one (b3c, 0.05 m, where the ghosts outnumber the
+    # fluid 4:1); times the ratio of the accuracy study's whole 2 s run at 0.05 m (12.58 core-µs per
+    # particle-step, 1 rank) to b3c's first steps: over a run the flow wets more wall and the
+    # neighbour counts change.
+    (cf3, cw3), _ = lstsq([[x["n_fluid"], x["n_wall"]] for x in (b3, b3c)],
+                          [sum(x["step_cpu_s"]) / len(x["step_cpu_s"]) * 1e6 for x in (b3, b3c)])
+    flow = 12.578 / b3c["cpu_us_per_particle_step"]
     dx3 = 0.01
+    n3, P3 = 2.0e6, 96
+    nw3 = b3["n_wall"] * (b3["dx"] / dx3) ** 2  # the walls' ghosts scale with their area
+    c3 = (cf3 + cw3 * nw3 / n3) * flow
     # steps: the accuracy study's 2 s run at 0.05 m took 4,565 steps; dt scales with h.
     steps3 = 4565 * (0.05 / dx3) * (2.5 / 2.0)
-    n3, P3 = 2.0e6, 96
     # 3D halo overhead on 96 ranks: 20,833 particles per rank, a cube of s = n^(1/3) spacings:
     # faces a s^2 each (6), edges a^2 s (12), corners a^3 (8): the whole halo of an interior rank.
     n = n3 / P3
@@ -484,8 +500,10 @@ def big_runs(p, b3, args, P):
     res["dam_break_3d"] = {"cost_core_us": c3, "steps": steps3, "halo_per_rank": nh, "step_s": step, "wall_h": wall / 3600,
                            "core_h": wall * P3 / 3600, "seed_wall_h": 15.6, "seed_core_h": 15.6 * 96}
     P("\n## The seed's big runs, predicted for our engine (1 thread per rank)")
-    P(f"3D cost measured: {b3['core_us_per_particle_step']:.2f} core-µs per particle-step at {b3['n_fluid']:,} fluid "
-      f"(Δx = {b3['dx']} m, first {b3['steps']} steps), x {args.flow_factor_3d:.3f} for the run's mean = {c3:.2f}")
+    P(f"3D cost measured (CPU time, first steps): {b3['cpu_us_per_particle_step']:.2f} µs per fluid particle-step at "
+      f"{b3['n_fluid']:,} fluid + {b3['n_wall']:,} ghosts (Δx = {b3['dx']} m), {b3c['cpu_us_per_particle_step']:.2f} at "
+      f"{b3c['n_fluid']:,} + {b3c['n_wall']:,} (Δx = {b3c['dx']} m): fluid {cf3:.2f} + ghost {cw3:.2f} µs; at 0.01 m "
+      f"({nw3:,.0f} ghosts) x {flow:.2f} for a whole run = {c3:.2f} core-µs per fluid particle-step")
     P(f"3D dam break, 2 M fluid at Δx = 0.01 m, 2.5 s: {steps3:,.0f} steps; on 96 ranks {n:,.0f} fluid + {nh:,.0f} halo per rank, "
       f"{step:.2f} s per step: **{wall / 3600:.1f} h wall, {wall * P3 / 3600:,.0f} core-hours** (seed: 15.6 h, {15.6 * 96:,.0f} core-hours)")
     # Wedge (seed §5.3, Table 2 (c)): 2D, 3 m x 1.5 m of water at 0.0005 m = 18 M fluid, 0.005 s simulated.
@@ -517,8 +535,8 @@ def main():
     q.add_argument("--calibration", required=True)
     q.add_argument("--scaling", action="append")
     q.add_argument("--big3d")
-    q.add_argument("--flow-factor-3d", type=float, default=12.578 / 15.45,
-                   help="mean 3D cost over a whole run / cost of its first steps (0.05 m: accuracy study 12.58 against big3d.sh 15.45)")
+    q.add_argument("--pingpong", action="append", help="further 2-rank pingpong --json records (the best median is taken)")
+    q.add_argument("--big3d-coarse", help="big3d.sh's record at 0.05 m (needed with --big3d)")
     q.add_argument("--json")
     s = sub.add_parser("sets")
     s.add_argument("mode")
