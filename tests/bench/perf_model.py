@@ -5,7 +5,8 @@
       compiles and runs tests/bench/pingpong.cpp (2 ranks, and 16 oversubscribed), then runs the
       engine on a still-water tank of the Stokes flume's depth (0.7 m of water, 1.4 m long) at
       three spacings on the grids [1,1], [2,1], [1,2] and [2,2]; writes OUT/calibration.json.
-  perf_model.py predict --calibration FILE [--scaling FILE]... [--big3d FILE --big3d-coarse FILE] [--json FILE]
+  perf_model.py predict --calibration FILE [--scaling FILE]... [--pingpong FILE]...
+                        [--big3d FILE --big3d-coarse FILE] [--json FILE] [--figure PNG]
       fits the model, validates it against the scaling.sh runs given (critical path, halo
       sizes, and the 2-rank wall time per step), predicts the seed's weak and strong scaling
       (§5.4, Figs. 21-22) at 60..1,920 ranks, and the wall time and core-hours of the seed's 3D
@@ -441,11 +442,42 @@ def predict(args):
             P(f"| {name} | " + " | ".join(f"{x * 1e3:.3f}" for x in v["terms_1920"].values()) + f" | {v['step_s_1920'] * 1e3:.3f} |")
     out["seed_scaling"] = res
 
+    if args.figure:
+        figure(p, res, args.figure)
+
     # --- the seed's big runs
     if args.big3d and args.big3d_coarse:
         out["big_runs"] = big_runs(p, json.load(open(args.big3d)), json.load(open(args.big3d_coarse)), P)
     if args.json:
         json.dump(out, open(args.json, "w"), indent=1, default=float)
+
+
+def figure(p, res, path):
+    """Predicted e_w and e_s against the ranks, beside the seed's values at 1,920 cores (Figs. 21b, 22b)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    for ax, kind, seed in ((axes[0], "weak", SEED_WEAK), (axes[1], "strong", SEED_STRONG)):
+        for (n, v), c in zip(res[kind].items(), ("C0", "C1", "C2")):
+            label = f"{n // 1000}T per rank" if kind == "weak" else f"{n / 1e6:g}M"
+            ax.plot(SEED_RANKS, [v["e"][x] for x in SEED_RANKS], "o-", color=c, label=f"{label}: model, as measured here")
+            if kind == "weak":
+                q = [seed_weak(p, n, 60, **QUIET)[0] / seed_weak(p, n, x, **QUIET)[0] for x in SEED_RANKS]
+            else:
+                q = [60 * seed_strong(p, n, 60, **QUIET)[0] / (x * seed_strong(p, n, x, **QUIET)[0]) for x in SEED_RANKS]
+            ax.plot(SEED_RANKS, q, "--", color=c, label=f"{label}: cv 0.02, telemetry / 100 steps")
+            ax.plot([1920], [seed[n]], "*", color=c, markersize=14, markeredgecolor="k", label=f"{label}: seed at 1,920")
+        ax.set_xscale("log", base=2)
+        ax.set_xticks(SEED_RANKS, [str(x) for x in SEED_RANKS])
+        ax.set_xlabel("cores (ranks)")
+        ax.set_ylabel("weak efficiency e_w = T(60)/T(P)" if kind == "weak" else "strong efficiency e_s = 60 T(60) / (P T(P))")
+        ax.set_ylim(0, 1.05)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="lower left")
+        ax.set_title("weak scaling (seed Fig. 21b)" if kind == "weak" else "strong scaling (seed Fig. 22b)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
 
 
 def fmt_alpha(a):
@@ -538,6 +570,7 @@ def main():
     q.add_argument("--pingpong", action="append", help="further 2-rank pingpong --json records (the best median is taken)")
     q.add_argument("--big3d-coarse", help="big3d.sh's record at 0.05 m (needed with --big3d)")
     q.add_argument("--json")
+    q.add_argument("--figure", help="PNG of the predicted efficiencies beside the seed's")
     s = sub.add_parser("sets")
     s.add_argument("mode")
     s.add_argument("size", type=int)
