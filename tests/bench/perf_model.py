@@ -380,14 +380,21 @@ def predict(args):
                 comm = [q["comm_time"] / r["steps"] * 1e3 for q in r["per_rank"]]
                 v["comm_meas_ms"] = max(comm)
                 v["comm_pred_ms"] = (terms["latency"] + terms["bandwidth"] + terms["reduction"]) * 1e3
+                # The halo model against this run's measured halos (its grids are one row: faces are
+                # vertical, a * depth / dx + b_floor each; the paddle's end is left out).
+                face = p["halo_a"] * DEPTH / r["dx"] + p["halo_b_floor"]
+                v["halo_pred_mean"] = statistics.mean(face * b for b in nb[1:])
+                v["halo_meas_mean"] = statistics.mean(q["n_halo"] for q in r["per_rank"][1:])
             val.append(v)
     if val:
         P("\n## Validation: model against measured runs (tests/bench/scaling.sh)")
-        P("| run | ranks | steps | load | critical path predicted (s) | measured (s) | ratio | wall ms/step predicted | measured | comm ms/step predicted (no waiting) | measured (incl. waiting) |")
-        P("|---|---|---|---|---|---|---|---|---|---|---|")
+        P("| run | ranks | steps | load | critical path predicted (s) | measured (s) | ratio | wall ms/step predicted | measured | "
+          "comm ms/step predicted (no waiting) | measured (incl. waiting) | halo per rank predicted (ranks 1..) | measured |")
+        P("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
         for v in val:
-            w = (f"{v['wall_pred_ms']:.2f} | {v['wall_meas_ms']:.2f} | {v['comm_pred_ms']:.3f} | {v['comm_meas_ms']:.2f}"
-                 if "wall_pred_ms" in v else "– | – | – | –")
+            w = (f"{v['wall_pred_ms']:.2f} | {v['wall_meas_ms']:.2f} | {v['comm_pred_ms']:.3f} | {v['comm_meas_ms']:.2f} | "
+                 f"{v['halo_pred_mean']:.0f} | {v['halo_meas_mean']:.0f}"
+                 if "wall_pred_ms" in v else "– | – | – | – | – | –")
             P(f"| {v['mode']} {v['size']} | {v['ranks']} | {v['steps']} | {v['load']:.1f} | {v['cp_pred_s']:.3f} | {v['cp_meas_s']:.3f} | "
               f"{v['cp_ratio']:.2f} | {w} |")
     out["validation"] = val
