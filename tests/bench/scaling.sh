@@ -83,12 +83,14 @@ mkdir -p "$out/runs"
 : > "$out/scaling.json.tmp"
 
 cores=$(nproc)
+root=
+[ "$(id -u)" -eq 0 ] && root=" --allow-run-as-root"
 launch() {  # launch R: the command prefix that starts R ranks
   local r=$1
   if [ -n "${SLURM_NTASKS:-}" ]; then
-    if [ "${LAUNCHER:-mpirun}" = srun ]; then echo "srun --mpi=pmix -n $r"; else echo "mpirun -np $r"; fi
+    if [ "${LAUNCHER:-mpirun}" = srun ]; then echo "srun --mpi=pmix -n $r"; else echo "mpirun$root -np $r"; fi
   elif [ -n "$hostfile" ]; then
-    echo "mpirun --hostfile $hostfile --map-by core --bind-to core -np $r"
+    echo "mpirun$root --hostfile $hostfile --map-by core --bind-to core -np $r"
   else
     local f="mpirun -np $r"
     [ "$r" -gt "$cores" ] && f="$f --oversubscribe"
