@@ -6,7 +6,7 @@
       engine on a still-water tank of the Stokes flume's depth (0.7 m of water, 1.4 m long) at
       three spacings on the grids [1,1], [2,1], [1,2] and [2,2]; writes OUT/calibration.json.
   perf_model.py predict --calibration FILE [--scaling FILE]... [--pingpong FILE]...
-                        [--big3d FILE --big3d-coarse FILE] [--json FILE] [--figure PNG]
+                        [--big3d FILE --big3d-coarse FILE --halo3d FILE] [--json FILE] [--figure PNG]
       fits the model, validates it against the scaling.sh runs given (critical path, halo
       sizes, and the 2-rank wall time per step), predicts the seed's weak and strong scaling
       (§5.4, Figs. 21-22) at 60..1,920 ranks, and the wall time and core-hours of the seed's 3D
@@ -453,8 +453,9 @@ def predict(args):
         figure(p, res, args.figure)
 
     # --- the seed's big runs
-    if args.big3d and args.big3d_coarse:
-        out["big_runs"] = big_runs(p, json.load(open(args.big3d)), json.load(open(args.big3d_coarse)), P)
+    if args.big3d and args.big3d_coarse and args.halo3d:
+        out["big_runs"] = big_runs(p, json.load(open(args.big3d)), json.load(open(args.big3d_coarse)),
+                                   json.load(open(args.halo3d)), P)
     if args.json:
         json.dump(out, open(args.json, "w"), indent=1, default=float)
 
@@ -507,7 +508,7 @@ def break_even(eff_of_alpha, target):
     return 0.5 * (lo + hi)
 
 
-def big_runs(p, b3, b3c, P):
+def big_runs(p, b3, b3c, h3, P):
     """Wall time and core-hours of the seed's 3D dam break and its 18 M wedge."""
     res = {}
     # 3D cost per particle-step: c_f3 n_f + c_w3 n_w fitted on two big3d.sh runs (first steps, CPU
@@ -525,24 +526,43 @@ def big_runs(p, b3, b3c, P):
     # steps: the accuracy study's 2 s run at 0.05 m took 4,565 steps; dt scales with h.
     steps3 = 4565 * (0.05 / dx3) * (2.5 / 2.0)
     # 3D halo overhead on 96 ranks: 20,833 particles per rank, a cube of s = n^(1/3) spacings:
-    # faces a s^2 each (6), edges a^2 s (12), corners a^3 (8): the whole halo of an interior rank.
+    # faces a3 s^2 each (6), edges a3^2 s (12), corners a3^3 (8), and w3 per spacing where a face
+    # meets a wall. a3, w3 measured on two 3D runs (halo3d.json: one face through the column at
+    # two spacings); the z-face run checks them. The 2 m x 1 m x 1 m column split into cubes
+    # (6 x 4 x 4 at 96): a rank on the floor, a side wall or the back wall has 4 faces meeting it.
     n = n3 / P3
     s = n ** (1 / 3)
-    a = p["halo_a"]
-    nh = 6 * a * s * s + 12 * a * a * s + 8 * a ** 3
+    xr = [r for r in h3["runs"] if r["face"].startswith("x")]
+    (a, w3), _ = lstsq([[r["fluid_face_area_m2"] / r["dx"] ** 2, r["wall_perimeter_m"] / r["dx"]] for r in xr],
+                       [r["n_halo"][0] for r in xr])
+    zr = [r for r in h3["runs"] if r["face"].startswith("z")][0]
+    z_pred = a * zr["fluid_face_area_m2"] / zr["dx"] ** 2 + w3 * zr["wall_perimeter_m"] / zr["dx"]
+    KM, best = (P3, 1, 1), float("inf")  # the most nearly cubic K x M x N = P3 split of 2 x 1 x 1
+    for k in range(1, P3 + 1):
+        for m in range(1, P3 // k + 1):
+            if P3 % (k * m):
+                continue
+            sides = (2.0 / k, 1.0 / m, 1.0 / (P3 // (k * m)))
+            if max(sides) / min(sides) < best - 1e-12:
+                KM, best = (k, m, P3 // (k * m)), max(sides) / min(sides)
+    wall_faces = 4 * (1 / KM[1] + 2 / KM[2] + 1 / KM[0])  # floor, two side walls, the back wall
+    nh = 6 * a * s * s + 12 * a * a * s + 8 * a ** 3 + wall_faces * w3 * s
     share_h = p["ch_us"] / p["cf_us"]  # a halo copy's cost relative to a fluid particle's, from 2D
     comp = c3 * n * (1 + share_h * nh / n) * 1e-6
     rec, state, grad = 12 * 8, 9 * 8, 4 * 8
     comm = 5 * 26 * p["alpha_s"] + nh * (rec + state + 2 * grad) / p["beta_Bps"] + 2 * math.ceil(math.log2(P3)) * p["alpha_s"]
     step = comp * (1 + p["noise_cv"] * expected_max_normal(P3)) + comm + p["tau_telemetry_s"] * P3
     wall = step * steps3
-    res["dam_break_3d"] = {"cost_core_us": c3, "steps": steps3, "halo_per_rank": nh, "step_s": step, "wall_h": wall / 3600,
+    res["dam_break_3d"] = {"halo_a3": a, "halo_w3": w3, "halo_z_check": [z_pred, zr["n_halo"][0]], "cost_core_us": c3, "steps": steps3, "halo_per_rank": nh, "step_s": step, "wall_h": wall / 3600,
                            "core_h": wall * P3 / 3600, "seed_wall_h": 15.6, "seed_core_h": 15.6 * 96}
     P("\n## The seed's big runs, predicted for our engine (1 thread per rank)")
     P(f"3D cost measured (CPU time, first steps): {b3['cpu_us_per_particle_step']:.2f} µs per fluid particle-step at "
       f"{b3['n_fluid']:,} fluid + {b3['n_wall']:,} ghosts (Δx = {b3['dx']} m), {b3c['cpu_us_per_particle_step']:.2f} at "
       f"{b3c['n_fluid']:,} + {b3c['n_wall']:,} (Δx = {b3c['dx']} m): fluid {cf3:.2f} + ghost {cw3:.2f} µs; at 0.01 m "
       f"({nw3:,.0f} ghosts) x {flow:.2f} for a whole run = {c3:.2f} core-µs per fluid particle-step")
+    P(f"3D halo: {a:.2f} per spacing² of face + {w3:.1f} per spacing where a face meets a wall (two x-face runs); "
+      f"the z-face run: {z_pred:,.0f} predicted, {zr['n_halo'][0]:,} measured; {KM[0]} x {KM[1]} x {KM[2]} cubes, "
+      f"{wall_faces:.2f} wall-meeting faces per rank")
     P(f"3D dam break, 2 M fluid at Δx = 0.01 m, 2.5 s: {steps3:,.0f} steps; on 96 ranks {n:,.0f} fluid + {nh:,.0f} halo per rank, "
       f"{step:.2f} s per step: **{wall / 3600:.1f} h wall, {wall * P3 / 3600:,.0f} core-hours** (seed: 15.6 h, {15.6 * 96:,.0f} core-hours)")
     # Wedge (seed §5.3, Table 2 (c)): 2D, 3 m x 1.5 m of water at 0.0005 m = 18 M fluid, 0.005 s simulated.
@@ -576,6 +596,7 @@ def main():
     q.add_argument("--big3d")
     q.add_argument("--pingpong", action="append", help="further 2-rank pingpong --json records (the best median is taken)")
     q.add_argument("--big3d-coarse", help="big3d.sh's record at 0.05 m (needed with --big3d)")
+    q.add_argument("--halo3d", help="measured 3D halos (results/scaling/halo3d.json; needed with --big3d)")
     q.add_argument("--json")
     q.add_argument("--figure", help="PNG of the predicted efficiencies beside the seed's")
     s = sub.add_parser("sets")
