@@ -5,7 +5,7 @@
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 packages=(
-  build-essential cmake pkg-config git curl
+  build-essential cmake pkg-config git curl time
   openmpi-bin libopenmpi-dev
   libeigen3-dev
   libhdf5-openmpi-dev hdf5-tools
