@@ -175,5 +175,10 @@ for mode in ("weak", "strong"):
             else:
                 line += f"{ref * Tr / T:7.2f}  {ref * Tr / (k * T):7.2f}  {ref * Cr / C:8.2f}  {ref * Cr / (k * C):8.2f}"
             print(line)
+            # where the rank that waited most waited (summary.json comm_phases, ms per step)
+            w = max(x["per_rank"], key=lambda q: q["comm_time"])
+            if k > 1:
+                print("          comm_phases of rank %d (ms/step): " % w["rank"] +
+                      ", ".join(f"{n} {v / x['steps'] * 1e3:.2f}" for n, v in w["comm_phases"].items()))
 PY
 echo "records: $out/scaling.json"
