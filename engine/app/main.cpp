@@ -16,6 +16,7 @@
 #include "app/run.hpp"
 #include "io/case.hpp"
 #include "io/disk.hpp"
+#include "physics/case_warnings.hpp"
 
 namespace {
 
@@ -185,6 +186,10 @@ int main(int argc, char** argv) {
       return sph::exit_bad_input;
     }
     const sph::io::CaseConfig& cfg = *loaded;
+    // What the case asks that the physics cannot promise (outside Stokes-2, ...): said, not refused.
+    if (rank == 0)
+      for (const auto& w : sph::physics::case_warnings(cfg))
+        std::fprintf(stderr, "sph-engine: warning: %s: %s\n", w.path.c_str(), w.message.c_str());
     if (a.command == "check") {
       if (rank == 0) {
         const auto e = sph::io::estimate_resources(cfg, ranks);

@@ -18,6 +18,7 @@
 #include <omp.h>
 
 #include "app/gauges.hpp"
+#include "physics/case_warnings.hpp"
 #include "balance/balancer.hpp"
 #include "comm/agree.hpp"
 #include "comm/exchange.hpp"
@@ -431,6 +432,8 @@ class Runner {
       tel["share_of_step_time"] = tel_max[1];
       s["telemetry"] = tel;
     }
+    s["warnings"] = io::json::array();  // physics::case_warnings, as the engine printed them at the start
+    for (const auto& w : physics::case_warnings(cfg_)) s["warnings"].push_back({{"path", w.path}, {"message", w.message}});
     s["resolved_case"] = cfg_.resolved;
     write_json_atomic(opt_.out / "summary.json", s);
     return bad ? exit_unstable : exit_ok;

@@ -120,6 +120,26 @@ TEST(Cli, BadInputNamesThePathAndExits2) {
   EXPECT_EQ(sh(engine + " frobnicate x.json").code, 2);
 }
 
+// A piston outside Stokes-2 validity (issue 13): check and run say so on stderr, naming the path,
+// and go on (exit 0); summary.json lists it under "warnings" (empty for the shipped flume).
+TEST(Cli, AStokesPistonOutsideItsTheoryIsWarnedNotRefused) {
+  const std::string c = (cases / "stokes_flume_2d.json").string();
+  const auto ok = sh(engine + " check " + c);
+  EXPECT_EQ(ok.code, 0) << ok.output;
+  EXPECT_EQ(ok.output.find("warning"), std::string::npos) << ok.output;
+  const auto r = sh(engine + " check " + c + " --set solids.0.motion.height=0.3");
+  EXPECT_EQ(r.code, 0) << r.output;
+  EXPECT_NE(r.output.find("warning: /solids/0/motion: outside second-order Stokes theory"), std::string::npos) << r.output;
+  const fs::path out = fresh_dir("stokes_warn");
+  const auto run = sh(engine + " run " + c + " --out " + out.string() + " --quiet --set solids.0.motion.height=0.3" +
+                      " --set particle_spacing=0.1 --set time.end=0.01 --set output.snapshot_interval=0");
+  ASSERT_EQ(run.code, 0) << run.output;
+  const auto w = read_json(out / "summary.json")["warnings"];
+  ASSERT_EQ(w.size(), 1u) << w.dump();
+  EXPECT_EQ(w[0]["path"], "/solids/0/motion");
+  fs::remove_all(out);
+}
+
 // --threads N (issue 15): refused unless an integer in [1, 4096] and outside run; its value, else
 // OMP_NUM_THREADS, else 1, is summary.json's threads_per_rank and every telemetry row's threads.
 TEST(Cli, ThreadsFlagAndItsDefault) {
