@@ -14,7 +14,7 @@ add_test(NAME ui.build_page
   WORKING_DIRECTORY ${SPH_WEB_DIR})
 set_tests_properties(ui.build_page PROPERTIES LABELS ui FIXTURES_SETUP sph_ui_page TIMEOUT 120)
 
-foreach(name case-view bad-case first-load failed-case access live-gauges phone cancel compare snapshot-100k keyboard resume solids)
+foreach(name case-view bad-case first-load failed-case access live-gauges phone cancel compare snapshot-100k keyboard resume solids wedge)
   add_test(NAME ui.${name} COMMAND ${SPH_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/ui_test.mjs ${name})
   set_tests_properties(ui.${name} PROPERTIES
     LABELS ui FIXTURES_REQUIRED sph_ui_page TIMEOUT 90 SKIP_RETURN_CODE 77

@@ -15,6 +15,7 @@
 //                                the case JSON dialog, download all (.tar.gz), clone with overrides
 //   node ui_test.mjs resume      a cancelled run with checkpoints: its Resume button relaunches it
 //   node ui_test.mjs solids      solids of a resolved case drawn in the layout and the viewer
+//   node ui_test.mjs wedge       a falling wedge's velocity and force against Zhao et al. (1996)
 // Environment: SPH_SERVICE_BIN, SPH_ENGINE, SPH_SOURCE_DIR, SPH_UI_OUT (screenshots),
 // SPH_WEB_DIR (service/web: node_modules and dist), CHROMIUM (default /usr/bin/chromium),
 // SPH_UI_SCREENSHOT_COPY (optional second copy of the case-view screenshot).
@@ -857,6 +858,38 @@ async function solids() {
   assert.deepEqual(problems, []);
 }
 
+// The falling wedge (issue 14): a coarse wedge_entry_2d through the keel's first 12 ms; the case
+// view draws its downward velocity and force against Zhao et al. (1996), from /accuracy's curves
+// (11 and 12 by-eye readings), and the run's velocity starts at the entry speed.
+async function wedge() {
+  const svc = await startService();
+  const doc = JSON.parse(readFileSync(join(sourceDir, 'engine/cases/wedge_entry_2d.json'), 'utf8'));
+  const sub = await svc.api('/cases', { method: 'POST', body: JSON.stringify({ name: 'wedge', ranks: 1, case: doc,
+    overrides: { particle_spacing: 0.04, 'time.end': 0.012, 'output.snapshot_interval': 0 } }) });
+  assert.equal(sub.status, 201, JSON.stringify(sub.body));
+  const id = sub.body.id;
+  await waitState(svc, id, (s) => s === 'completed', 'completed', 80000);
+  const acc = (await svc.api(`/cases/${id}/accuracy`)).body;
+  const names = acc.curves.map((c) => c.name);
+  assert.deepEqual(names, ['wedge_velocity', 'wedge_force'], JSON.stringify(names));
+  const v = acc.curves[0];
+  assert.ok(Math.abs(v.run[0][1] - 6.15) < 0.01, `entry speed ${v.run[0][1]}`);
+  const { page, problems } = await startBrowser();
+  await enterToken(page, svc.base, svc.token);
+  await page.goto(`${svc.base}/cases/${id}`);
+  await page.locator('[data-testid="reference-charts"][data-curves="2"]').waitFor();
+  const vel = page.locator('[data-testid="curve-wedge_velocity"]');
+  const force = page.locator('[data-testid="curve-wedge_force"]');
+  await vel.waitFor();
+  assert.equal(Number(await vel.getAttribute('data-reference-points')), 11);
+  assert.equal(Number(await force.getAttribute('data-reference-points')), 12);
+  assert.equal(Number(await force.getAttribute('data-points')), acc.curves[1].run.length);
+  assert.ok(acc.curves[1].run.length > 10);
+  mkdirSync(outDir, { recursive: true });
+  await page.getByTestId('reference-charts').screenshot({ path: join(outDir, 'screenshot-wedge.png') });
+  assert.deepEqual(problems, []);
+}
+
 let rc = 0;
 try {
   const t0 = Date.now();
@@ -873,6 +906,7 @@ try {
   else if (which === 'keyboard') await keyboard();
   else if (which === 'resume') await resume();
   else if (which === 'solids') await solids();
+  else if (which === 'wedge') await wedge();
   else throw new Error(`unknown test ${which}`);
   log(`passed in ${((Date.now() - t0) / 1000).toFixed(1)} s`);
 } catch (e) {

@@ -728,10 +728,10 @@ function caseView(id) {
       k.el.dataset.points = String(c.run.length);
       k.el.dataset.referencePoints = String(c.reference.points.length);
       k.chart.setOption({
-        animation: false, tooltip: { trigger: 'axis' }, legend: { top: 0 },
-        grid: { left: 64, right: 20, top: 48, bottom: 62 },
+        animation: false, tooltip: { trigger: 'axis' }, legend: { type: 'scroll', top: 0 },
+        grid: { left: 64, right: 20, top: 36, bottom: 62 },
         xAxis: { type: 'value', name: c.x, nameLocation: 'middle', nameGap: 26 },
-        yAxis: { type: 'value', name: c.y },
+        yAxis: { type: 'value' },  // its quantity and unit are the panel's title
         dataZoom: zoomX(),
         series: [
           { type: 'line', name: 'this run', showSymbol: false, data: c.run },
