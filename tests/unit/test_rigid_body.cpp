@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "case_problems.hpp"
 #include "io/case.hpp"
 #include "physics/rigid_body.hpp"
 #include "physics/solid_geometry.hpp"
@@ -41,14 +42,7 @@ json box(double x0, double y0, double x1, double y1, json motion) {
   return {{"name", "box"}, {"vertices", {{x0, y0}, {x1, y0}, {x1, y1}, {x0, y1}}}, {"motion", std::move(motion)}};
 }
 
-void expect_problem(const json& doc, const std::string& path, const std::string& words) {
-  const auto problems = sph::io::validate_case(doc);
-  ASSERT_FALSE(problems.empty()) << doc.dump();
-  bool found = false;
-  for (const auto& p : problems) found = found || (p.path == path && p.message.find(words) != std::string::npos);
-  EXPECT_TRUE(found) << "expected " << path << ": ..." << words << "..., got " << problems.front().path << ": "
-                     << problems.front().message;
-}
+using sph_test::expect_problem;
 
 TEST(RigidBodyCase, ParsesFreeMotionWithDefaults) {
   json doc = tank(0.02, 1.0, 0.5, 0.8);

@@ -8,6 +8,7 @@
 #include <map>
 #include <string>
 
+#include "case_problems.hpp"
 #include "io/case.hpp"
 #include "physics/solid_geometry.hpp"
 #include "physics/solids.hpp"
@@ -33,15 +34,7 @@ json box_solid(double x0, double y0, double x1, double y1) {
   return {{"name", "box"}, {"vertices", {{x0, y0}, {x1, y0}, {x1, y1}, {x0, y1}}}};
 }
 
-// The first problem's path and whether its message holds `words`.
-void expect_problem(const json& doc, const std::string& path, const std::string& words) {
-  const auto problems = sph::io::validate_case(doc);
-  ASSERT_FALSE(problems.empty()) << doc.dump();
-  bool found = false;
-  for (const auto& p : problems) found = found || (p.path == path && p.message.find(words) != std::string::npos);
-  EXPECT_TRUE(found) << "expected " << path << ": ..." << words << "..., got " << problems.front().path << ": "
-                     << problems.front().message;
-}
+using sph_test::expect_problem;
 
 TEST(SolidCase, ParsesPolygonMotionSlipAndSponge) {
   json doc = still_water();
