@@ -701,6 +701,7 @@ void Solver<D>::density_gradient_scatter() {
   const std::size_t n = rho_.size();
   volume_.resize(n);
   for (std::size_t i = 0; i < n; ++i) volume_[i] = mass_[i] / rho_[i];  // V_j = m_j / ρ_j
+  using Mat = Eigen::Matrix<double, D, D>;
   constexpr int NB = D * (D + 1) / 2;
   const double s2 = K.support * K.support;
   const double* Vol = volume_.data();
@@ -763,11 +764,30 @@ void Solver<D>::density_gradient_scatter() {
     for (int c = 0; c < NA; ++c) A[k * NA + c] = ak[c];
   }
   for (const std::uint32_t i : fluid_idx_) {
-    double g[D], nrm[D];
-    finish_gradient<D>(&A[static_cast<std::size_t>(i) * NA], lambda_[i], g, nrm);
+    const double* ai = &A[static_cast<std::size_t>(i) * NA];
+    Mat Bm;
+    int c = 0;
+    for (int a = 0; a < D; ++a)
+      for (int b = a; b < D; ++b, ++c) Bm(a, b) = Bm(b, a) = ai[c];
+    const double lam = min_eigenvalue<D>(Bm);
+    lambda_[i] = lam;
+    // L_i = B_i^{-1} (seed eq. 6). For a splash particle (λ below the isolated threshold) B is
+    // nearly singular and its inverse would amplify the gradient up to 1/λ: such a particle's
+    // δ-SPH term would then drive its density away (measured: a jet particle on the ceiling
+    // reaching the speed of sound). It uses the plain (unrenormalised) gradient instead.
+    Mat L = lam >= isolated_lambda ? Mat(Bm.inverse()) : Mat::Identity();
+    Eigen::Matrix<double, D, 1> Gv, Nv;
     for (int a = 0; a < D; ++a) {
-      grad_[a][i] = g[a];
-      normal_[a][i] = nrm[a];
+      Gv(a) = ai[NB + a];
+      Nv(a) = ai[NB + D + a];
+    }
+    const Eigen::Matrix<double, D, 1> g = L * Gv;
+    Eigen::Matrix<double, D, 1> nrm = -(L * Nv);
+    const double nn = nrm.norm();
+    if (nn > 0) nrm /= nn;
+    for (int a = 0; a < D; ++a) {
+      grad_[a][i] = g(a);
+      normal_[a][i] = nrm(a);
     }
   }
 }
