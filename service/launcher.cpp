@@ -14,10 +14,6 @@
 
 #include "util.hpp"
 
-#ifndef CLOSE_RANGE_CLOEXEC
-#define CLOSE_RANGE_CLOEXEC (1U << 2)
-#endif
-
 namespace sph::service {
 namespace {
 
@@ -82,7 +78,7 @@ std::string ExitStatus::describe() const {
   return "killed by signal " + std::to_string(signal) + (name ? std::string(" (") + name + ")" : "");
 }
 
-Process launch(const LaunchSpec& spec) {
+Process launch(const LaunchSpec& spec, const BeforeExec& before_exec) {
   if (spec.argv.empty()) throw std::invalid_argument("launch: empty argv");
   // Everything the child needs is prepared before fork: after fork in a threaded program only
   // async-signal-safe calls are allowed.
@@ -94,12 +90,15 @@ Process launch(const LaunchSpec& spec) {
   const int out_fd = ::open(spec.stdout_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
   const int err_fd = ::open(spec.stderr_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
   const int null_fd = ::open("/dev/null", O_RDONLY | O_CLOEXEC);
-  int pipe_fds[2] = {-1, -1};
+  // pipe_fds: the exec error back to the parent (closed by a successful exec);
+  // gate: the parent's go (one byte) to the child, or EOF when the parent is gone.
+  int pipe_fds[2] = {-1, -1}, gate[2] = {-1, -1};
   auto close_all = [&] {
-    for (int fd : {out_fd, err_fd, null_fd, pipe_fds[0], pipe_fds[1]})
+    for (int fd : {out_fd, err_fd, null_fd, pipe_fds[0], pipe_fds[1], gate[0], gate[1]})
       if (fd >= 0) ::close(fd);
   };
-  if (out_fd < 0 || err_fd < 0 || null_fd < 0 || ::pipe2(pipe_fds, O_CLOEXEC) != 0) {
+  if (out_fd < 0 || err_fd < 0 || null_fd < 0 || ::pipe2(pipe_fds, O_CLOEXEC) != 0 ||
+      ::pipe2(gate, O_CLOEXEC) != 0) {
     const int err = errno;
     close_all();
     throw std::runtime_error(std::string("launch: cannot open log files: ") + std::strerror(err));
@@ -112,7 +111,9 @@ Process launch(const LaunchSpec& spec) {
     throw std::runtime_error(std::string("launch: fork failed: ") + std::strerror(err));
   }
   if (pid == 0) {
-    // Child: own session (new process group), clean signal state, fds 0-2, exec.
+    // Child: own session (new process group), clean signal state, fds 0-2, the error pipe at
+    // 3 and the gate at 4, every other descriptor closed (another thread's child must not hold
+    // our gate's write end open, nor we its), then wait at the gate, then exec.
     ::setsid();
     sigset_t none;
     sigemptyset(&none);
@@ -121,22 +122,56 @@ Process launch(const LaunchSpec& spec) {
     ::dup2(null_fd, 0);
     ::dup2(out_fd, 1);
     ::dup2(err_fd, 2);
-    if (::syscall(SYS_close_range, 3U, ~0U, CLOSE_RANGE_CLOEXEC) != 0) {
+    // Move the two pipe ends above every fd we dup onto, then into 3 and 4.
+    const int err_w = ::fcntl(pipe_fds[1], F_DUPFD_CLOEXEC, 10);
+    const int gate_r = ::fcntl(gate[0], F_DUPFD_CLOEXEC, 10);
+    ::dup3(err_w, 3, O_CLOEXEC);
+    ::dup3(gate_r, 4, O_CLOEXEC);
+    if (::syscall(SYS_close_range, 5U, ~0U, 0U) != 0) {
       const long max_fd = ::sysconf(_SC_OPEN_MAX);
-      for (int fd = 3; fd < (max_fd > 0 ? max_fd : 4096); ++fd)
-        if (fd != pipe_fds[1]) ::fcntl(fd, F_SETFD, FD_CLOEXEC);
+      for (int fd = 5; fd < (max_fd > 0 ? max_fd : 4096); ++fd) ::close(fd);
     }
+    char go = 0;
+    ssize_t got;
+    do {
+      got = ::read(4, &go, 1);
+    } while (got < 0 && errno == EINTR);
+    if (got != 1) ::_exit(125);  // the parent is gone or refused: never run unrecorded
     int err = 0;
     if (*cwd && ::chdir(cwd) != 0) err = errno;
     if (err == 0) {
       ::execve(argv[0], argv.data(), envp.data());
       err = errno;
     }
-    [[maybe_unused]] ssize_t w = ::write(pipe_fds[1], &err, sizeof err);
+    [[maybe_unused]] ssize_t w = ::write(3, &err, sizeof err);
     ::_exit(127);
   }
   ::close(pipe_fds[1]);
   pipe_fds[1] = -1;
+  ::close(gate[0]);
+  gate[0] = -1;
+  Process p;
+  p.pid = pid;
+  p.pgid = pid;
+  p.start_ticks = process_start_ticks(pid).value_or(0);
+  if (before_exec) {
+    try {
+      before_exec(p);
+    } catch (...) {
+      close_all();  // the gate closes unopened: the child exits without exec
+      int status = 0;
+      while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+      }
+      throw;
+    }
+  }
+  const char go = 1;
+  ssize_t w;
+  do {
+    w = ::write(gate[1], &go, 1);
+  } while (w < 0 && errno == EINTR);
+  ::close(gate[1]);
+  gate[1] = -1;
   int child_err = 0;
   ssize_t n;
   do {
@@ -149,10 +184,6 @@ Process launch(const LaunchSpec& spec) {
     throw std::runtime_error("launch: cannot execute " + spec.argv[0] + ": " +
                              std::strerror(child_err));
   }
-  Process p;
-  p.pid = pid;
-  p.pgid = pid;
-  p.start_ticks = process_start_ticks(pid).value_or(0);
   return p;
 }
 

@@ -9,6 +9,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
@@ -22,6 +23,13 @@ struct LaunchSpec {
   std::filesystem::path stdout_file, stderr_file;  // created or truncated, mode 0644
 };
 
+struct Process;
+// Called in the parent after fork and before the child may exec: the child waits at a gate
+// until it returns. The service stores the process ids here, so no engine ever runs that a
+// restart could not find: if the service dies (or the hook throws) before the gate opens, the
+// child sees the gate's pipe close and exits without running the program.
+using BeforeExec = std::function<void(const Process&)>;
+
 struct Process {
   pid_t pid = -1;
   pid_t pgid = -1;  // == pid == session id
@@ -30,7 +38,7 @@ struct Process {
 
 // Starts the program; throws std::runtime_error when fork or exec fails (exec errors are
 // reported back from the child through a close-on-exec pipe).
-Process launch(const LaunchSpec& spec);
+Process launch(const LaunchSpec& spec, const BeforeExec& before_exec = {});
 
 // How a child ended: exit code, or the signal that killed it.
 struct ExitStatus {

@@ -514,18 +514,16 @@ void RunQueue::supervise(Run& run, const CaseRecord& rec) {
   spec.stdout_file = dir / "stdout.log";
   spec.stderr_file = dir / "stderr.log";
   try {
-    run.proc = launch(spec);
+    // The process ids are stored before the engine may start (the launch gate): a service
+    // killed at any point leaves no engine that its restart cannot find and end.
+    run.proc = launch(spec, [&](const Process& p) {
+      store_.set_process(rec.id, p.pid, p.pgid, p.start_ticks, boot_id());
+    });
   } catch (const std::exception& e) {
     store_.finish(rec.id, CaseState::failed, e.what(), std::nullopt, std::nullopt, "");
     return;
   }
   run.reaped = false;
-  try {
-    store_.set_process(rec.id, run.proc.pid, run.proc.pgid, run.proc.start_ticks, boot_id());
-  } catch (const std::exception& e) {
-    // The run goes on; only a restart of the service could not find its processes again.
-    store_.set_alert(rec.id, std::string("its process ids could not be stored: ") + e.what());
-  }
 
   const auto telemetry = dir / "telemetry.ndjson";
   CaseIngest ingest(store_, rec.id, rec.ranks, telemetry, offset);

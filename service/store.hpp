@@ -215,7 +215,8 @@ class Store {
                                      std::int64_t after_id);
   std::vector<CaseRecord> cases_in_state(CaseState s);  // id order
 
-  // queued or resuming -> running; false when it was in neither state any more.
+  // queued or resuming -> running, with the process ids cleared (set_process stores the new
+  // run's); false when it was in neither state any more.
   bool mark_running(std::int64_t id);
   void set_process(std::int64_t id, std::int64_t pid, std::int64_t pgid, std::int64_t proc_start,
                    const std::string& boot_id);

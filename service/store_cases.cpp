@@ -163,7 +163,8 @@ std::vector<CaseRecord> Store::cases_in_state(CaseState st) {
 bool Store::mark_running(std::int64_t id) {
   return write([&](sql::Connection& db) {
     auto s = db.prepare(
-        "UPDATE cases SET state = 'running', started_at = COALESCE(started_at, ?) "
+        "UPDATE cases SET state = 'running', started_at = COALESCE(started_at, ?), "
+        "pid = NULL, pgid = NULL, proc_start = NULL "
         "WHERE id = ? AND state IN ('queued', 'resuming')");
     s.bind(1, now_iso8601()).bind(2, id);
     s.run();

@@ -201,6 +201,67 @@ TEST(ServiceRestart, KillNineAtRandomPointsResumesFromCheckpoints) {
   EXPECT_EQ(integrity(data / "service.db"), "ok");
 }
 
+// The launch gate: the engine never runs before its process ids are stored. A hook that
+// throws, or a parent that dies inside it (the service killed between fork and storing the
+// ids), leaves a child that exits without running the program, so a restart never meets an
+// engine it cannot find (ServiceRestart.KillNineAtRandomPointsResumesFromCheckpoints once saw
+// 135 telemetry lines for 100 steps: an engine launched by a service killed before it stored
+// the new pgid ran on beside the resumed one).
+TEST(ServiceRestart, LaunchGateRunsNothingUnrecorded) {
+  TempDir dir;
+  const auto marker = dir.path / "ran";
+  sph::service::LaunchSpec spec;
+  spec.argv = {"/usr/bin/touch", marker.string()};
+  spec.env = {"PATH=/usr/bin:/bin"};
+  spec.stdout_file = dir.path / "out";
+  spec.stderr_file = dir.path / "err";
+  // The hook sees the child before it may exec, and the child runs once it returns.
+  bool seen_before = true;
+  auto p = sph::service::launch(spec, [&](const sph::service::Process& q) {
+    EXPECT_GT(q.pid, 0);
+    EXPECT_GT(q.start_ticks, 0);
+    std::this_thread::sleep_for(100ms);
+    seen_before = fs::exists(marker);
+  });
+  int status = 0;
+  ::waitpid(p.pid, &status, 0);
+  EXPECT_FALSE(seen_before);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+  EXPECT_TRUE(fs::exists(marker));
+  fs::remove(marker);
+  // A hook that throws: launch rethrows, the program never ran.
+  EXPECT_THROW(sph::service::launch(spec, [](const sph::service::Process&) {
+                 throw std::runtime_error("database is full");
+               }),
+               std::runtime_error);
+  std::this_thread::sleep_for(100ms);
+  EXPECT_FALSE(fs::exists(marker));
+  // A parent killed inside the hook: its child sees the gate close and exits unrun.
+  const auto child_pid_file = dir.path / "child_pid";
+  const pid_t parent = ::fork();
+  ASSERT_GE(parent, 0);
+  if (parent == 0) {
+    try {
+      sph::service::launch(spec, [&](const sph::service::Process& q) {
+        std::ofstream(child_pid_file) << q.pid << "\n";
+        ::_exit(0);  // as a kill -9 of the service here
+      });
+    } catch (...) {
+    }
+    ::_exit(1);
+  }
+  ::waitpid(parent, &status, 0);
+  ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+  const pid_t orphan = std::stoi(sph::service::read_file(child_pid_file).value_or("0"));
+  ASSERT_GT(orphan, 0);
+  const auto until = std::chrono::steady_clock::now() + 10s;
+  while (sph::service::process_start_ticks(orphan) && !sph::service::is_zombie(orphan) &&
+         std::chrono::steady_clock::now() < until)
+    std::this_thread::sleep_for(10ms);
+  std::this_thread::sleep_for(100ms);
+  EXPECT_FALSE(fs::exists(marker)) << "the orphaned child ran the program";
+}
+
 TEST(ServiceRestart, BinaryRejectsBadFlags) {
   TempDir dir;
   sph::service::LaunchSpec spec;

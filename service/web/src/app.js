@@ -879,6 +879,12 @@ function caseView(id) {
       `t = ${fmt(record.sim_time)} of ${fmt(record.time_end)} s · ${record.steps} telemetry steps · wall ${duration(wallTime(record))}` +
       (record.reason && !FAILED.has(record.state) ? ` · ${record.reason}` : '');
     errorSlot.replaceChildren(...(FAILED.has(record.state) ? [caseError(record)] : []));
+    // A case that ended without telemetry has nothing to chart: no empty axes with a 0-1 scale.
+    // Decided with the error box, before any await (ui.failed-case once saw the reason shown
+    // beside a still-visible empty heat map while /artifacts was in flight).
+    const nothing = !ACTIVE.has(record.state) && record.steps === 0;
+    charted.querySelectorAll(':scope > section, :scope > .grid').forEach((el) => { el.hidden = nothing && !el.contains(artifacts); });
+    if (nothing) summaryBox.hidden = true;
     cancelButton.hidden = !ACTIVE.has(record.state);
     // Hidden with the state it belongs to, not after the artifact requests below (ui.resume once
     // saw "running" beside a still-visible Resume button).
@@ -895,10 +901,7 @@ function caseView(id) {
     resolvedButton.disabled = !resolvedDoc;
     // Resume: a failed, cancelled or interrupted run whose case writes checkpoints.
     resumeButton.hidden = !(RESUMABLE.has(record.state) && Number(caseDoc?.output?.checkpoint_interval) > 0);
-    // A case that ended without telemetry has nothing to chart: no empty axes with a 0-1 scale.
-    const nothing = !ACTIVE.has(record.state) && record.steps === 0;
-    charted.querySelectorAll(':scope > section, :scope > .grid').forEach((el) => { el.hidden = nothing && !el.contains(artifacts); });
-    if (nothing) { summaryBox.hidden = true; return; }
+    if (nothing) return;
     summaryBox.hidden = false;
     await loadHeatmap();
     await Promise.all([loadSummary(), loadParticles(), loadSteps(), loadGauges(), loadLayout()]);
