@@ -136,7 +136,7 @@ def running_mean(t, p, width):
 def pressure_metrics(case, gauges):
     _, _, H, g = column(case)
     rho = case["fluid"]["density"]
-    names = [gg["name"] for gg in case["gauges"] if gg["kind"] == "pressure"]
+    names = [gg["name"] for gg in case.get("gauges", []) if gg["kind"] == "pressure"]
     low = next((n for n in names if n == "p_wall_019H"), None)
     high = next((n for n in names if n == "p_wall_0267H"), None)
     if low is None:
@@ -192,7 +192,7 @@ def profile_metrics(case, gauges):
     _, _, H, g = column(case)
     rho = case["fluid"]["density"]
     x_wall = case["tank"]["max"][0]
-    wall = sorted((gg["position"][1] / H, gg["name"]) for gg in case["gauges"]
+    wall = sorted((gg["position"][1] / H, gg["name"]) for gg in case.get("gauges", [])
                   if gg["kind"] == "pressure" and abs(gg["position"][0] - x_wall) < 1e-9 and gg["name"].startswith("p_wall_"))
     ts = gauges["t"] * math.sqrt(g / H)
     out = {}
@@ -303,15 +303,28 @@ def particle_order(run, dx):
     return {"min_pair_dx": dmin / dx, "fragments": int(np.sum(counts >= 5)), "stray_particles": int(np.sum(counts[counts < 5]))}
 
 
+def wedge_metrics(run, case):
+    """A falling wedge named "wedge" (wedge_entry_2d) against Zhao et al. (1996): wedge.py's metrics,
+    prefixed wedge_ (the accuracy_target names wedge_v20_err, wedge_peak_err, wedge_peak_time_err)."""
+    if not any(s.get("name") == "wedge" and s.get("motion", {}).get("kind") == "free" for s in case.get("solids", [])):
+        return {}
+    import wedge  # noqa: E402 (tests/validation/wedge.py, beside this file)
+    keys = ("v20", "v20_err", "peak", "peak_err", "peak_time", "peak_time_err", "drop", "noise", "noise_rel",
+            "f_rms_err", "v_rms_err", "solid_crossings", "solid_shift_reverts", "body_wall_contacts")
+    w = wedge.metrics(run)
+    return {"wedge_" + k: w[k] for k in keys if k in w}
+
+
 def run_metrics(run, order=False):
     summary, gauges = read_run(run)
     case = summary["resolved_case"]
     m = {}
-    if any(gg["kind"] == "front" for gg in case["gauges"]):
+    if any(gg["kind"] == "front" for gg in case.get("gauges", [])):
         m.update(front_metrics(case, gauges))
     m.update(pressure_metrics(case, gauges))
     m.update(profile_metrics(case, gauges))
     m.update(still_water_metrics(case, gauges))
+    m.update(wedge_metrics(run, case))
     if order:
         m.update(particle_order(run, case["particle_spacing"]))
     return m

@@ -56,6 +56,9 @@ STUDY = {
     # takes about 45 min on one core here)
     "dam_break_3d": {"H": 1.0, "sets": ["time.end=1.92", "output.gauge_interval=0.002"],
                      "levels": [10, 20], "ablation_level": None},
+    # the falling wedge (issue 14): "H" is the wedge's breadth, 0.5 m, so levels 50, 100 and 200 are
+    # dx = 0.01, 0.005 and 0.0025 m (45,000 to 720,000 fluid particles); 30 ms after keel contact
+    "wedge_entry_2d": {"H": 0.5, "sets": ["time.end=0.03"], "levels": [50, 100], "ablation_level": None},
 }
 
 # Model ablation: each term switched off or varied, one at a time, against the shipped model.
@@ -102,6 +105,8 @@ def run_case(args, case, label, sets, study, switches=None, level=None, order=Fa
         "ranks": summary["ranks"], "steps": summary["steps"], "n_fluid": summary["n_fluid"],
         "core_seconds": summary["step_loop_time_s"] * summary["ranks"],
         "core_us_per_particle_step": summary["core_us_per_particle_step"],
+        # the ranks' thread CPU time in the SPH passes: the cost where the machine was shared
+        "sph_cpu_seconds": sum(r.get("sph_cpu", 0.0) for r in summary.get("per_rank", [])),
         "wall_reflections": summary.get("wall_reflections", 0), "lost_particles": summary.get("lost_particles", 0),
         "dir": out,
     }
@@ -144,7 +149,9 @@ CHART = [("martin_moyce_2d", "front_rms_H", "front RMS / H"),
          ("dam_break_2d", "impact_time_err", "|impact time - Buchner| (t sqrt(g/H))"),
          ("dam_break_2d", "p_rms_marrone", "RMS vs Marrone / (rho g H)"),
          ("dam_break_2d", "plateau_0267H_err_marrone", "|plateau 0.267H - Marrone| / (rho g H)"),
-         ("still_water_2d", "hydrostatic_err", "|p_bottom / (rho g h) - 1|")]
+         ("still_water_2d", "hydrostatic_err", "|p_bottom / (rho g h) - 1|"),
+         ("wedge_entry_2d", "wedge_peak_err", "wedge: |peak force / Zhao's - 1|"),
+         ("wedge_entry_2d", "wedge_v20_err", "wedge: |v(20 ms) - Zhao's| (m/s)")]
 
 
 def pareto(points):
@@ -163,7 +170,7 @@ def chart(records, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 4, figsize=(19, 8.5))
+    fig, axes = plt.subplots(2, 5, figsize=(23, 8.5))
     for ax, (case, key, name) in zip(axes.flat, CHART):
         pts, labels, kinds = [], [], []
         for r in records:
@@ -195,7 +202,7 @@ def chart(records, path):
     for ax in list(axes.flat)[len(CHART):]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=7)
-    fig.suptitle("Accuracy against cost (one rank, one thread; errors against Martin & Moyce, Buchner, Marrone)")
+    fig.suptitle("Accuracy against cost (one rank, one thread; errors against Martin & Moyce, Buchner, Marrone, Zhao et al.)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
