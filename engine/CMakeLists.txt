@@ -12,7 +12,7 @@ target_include_directories(sph_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(sph_io PUBLIC sph_case MPI::MPI_CXX PkgConfig::HDF5P PRIVATE sph_warnings)
 
 # sph::engine - particles, kernels, cell list, physics, solver (no MPI in core/physics)
-add_library(sph_engine physics/solver.cpp physics/solver_solids.cpp physics/solids.cpp physics/rigid_body.cpp physics/waves.cpp physics/case_warnings.cpp comm/exchange.cpp app/run.cpp)
+add_library(sph_engine physics/solver.cpp physics/particle_store.cpp physics/neighbours.cpp physics/walls.cpp physics/passes.cpp physics/integrator.cpp physics/solver_solids.cpp physics/solids.cpp physics/rigid_body.cpp physics/waves.cpp physics/case_warnings.cpp comm/exchange.cpp app/run.cpp)
 add_library(sph::engine ALIAS sph_engine)
 target_include_directories(sph_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(sph_engine PUBLIC sph_io sph_case Eigen3::Eigen MPI::MPI_CXX OpenMP::OpenMP_CXX PRIVATE sph_warnings)

@@ -1,0 +1,160 @@
+// The time integrator: one predictor-corrector step (Monaghan 1989) with the particle shifting
+// of the corrector (Lind et al. 2012), the list rebuild or halo refresh that starts it, and the
+// sponge, wall and solid corrections that end it.
+#include "physics/solver.hpp"
+
+#include <algorithm>
+#include <cstring>
+#include <cmath>
+#include <limits>
+#include <numeric>
+#include <stdexcept>
+
+#include <Eigen/Dense>
+#include <omp.h>
+
+#include "physics/pair_terms.hpp"
+#include "physics/solver_internal.hpp"
+
+namespace sph {
+
+template <int D>
+double Solver<D>::step() {
+  double dt = 0;
+  if (gather_form()) {
+    // The dt inputs and the displacement since the build, global (reduced by the caller, or here).
+    std::array<double, 3> m{};
+    if (global_dt_inputs_) {
+      m = {(*global_dt_inputs_)[0], (*global_dt_inputs_)[1], global_displacement_};
+    } else {
+      const auto d = dt_inputs();
+      m = {d[0], d[1], list_displacement()};
+      if (comm_) comm_->max(m.data(), 3);  // one reduction for all three
+    }
+    dt = p_.dt_fixed ? *p_.dt_fixed : dt_from({m[0], m[1]});
+    if (keep_lists(m, dt)) {
+      ++list_age_;
+      refresh(group_state);  // the halo copies at t^n (their owners moved them last step)
+    } else {
+      if (comm_) comm_->redistribute(*this);
+      sort_particles();
+    }
+  } else {
+    if (comm_) comm_->redistribute(*this);
+    sort_particles();
+    if (p_.dt_fixed) dt = *p_.dt_fixed;
+    else if (global_dt_inputs_) dt = dt_from(*global_dt_inputs_);  // reduced by the caller
+    else dt = stable_dt();
+  }
+  global_dt_inputs_.reset();
+  global_displacement_ = 0;
+  const std::uint32_t* FI = fluid_idx_.data();
+  const std::size_t nf = fluid_idx_.size();
+  // The loops over the fluid below are elementwise (one particle each): threaded, same bits.
+#pragma omp parallel for schedule(static)
+  for (std::size_t q = 0; q < nf; ++q) {
+    const std::uint32_t i = FI[q];
+    for (int a = 0; a < D; ++a) {
+      x0_[a][i] = x_[a][i];
+      u0_[a][i] = u_[a][i];
+    }
+    rho0_[i] = rho_[i];
+  }
+  const double c2 = p_.c0 * p_.c0;
+
+  // Predictor: half step with the rates at t^n.
+  compute_rates(false);
+  if (has_free_) advance_bodies(dt, false);  // free bodies to t^{n+1/2} (solver_solids.cpp)
+  // The largest displacement, and the first particle (in storage order) that has it.
+  double disp2 = 0;
+  std::size_t fastest_q = 0;
+#pragma omp parallel
+  {
+    double d2_mine = 0;
+    std::size_t q_mine = 0;
+#pragma omp for schedule(static) nowait
+    for (std::size_t q = 0; q < nf; ++q) {
+      const std::uint32_t i = FI[q];
+      double d2 = 0;  // |x^{n+1/2} - x at the build|²
+      for (int a = 0; a < D; ++a) {
+        const double dxa = 0.5 * dt * u0_[a][i];
+        x_[a][i] = x0_[a][i] + dxa;
+        u_[a][i] = u0_[a][i] + 0.5 * dt * acc_[a][i];
+        const double e = x_[a][i] - x_build_[a][q];
+        d2 += e * e;
+      }
+      if (d2 > d2_mine) {
+        d2_mine = d2;
+        q_mine = q;
+      }
+      rho_[i] = rho0_[i] + 0.5 * dt * drho_[i];
+      pres_[i] = terms::pressure_from_density(rho_[i], p_.rho0, c2);
+    }
+#pragma omp critical
+    if (d2_mine > disp2 || (d2_mine == disp2 && q_mine < fastest_q)) {
+      disp2 = d2_mine;
+      fastest_q = q_mine;
+    }
+  }
+  const std::uint32_t fastest = nf ? FI[fastest_q] : 0;
+  // Checked on each rank's own particles, with no reduction: a particle that outran the
+  // neighbour-list skin since the build (only possible in the step right after one, see
+  // keep_lists) makes the step invalid, and check_stability reports it (exit 3).
+  skin_violation_ = std::sqrt(disp2) > 0.5 * skin_ ? std::optional<std::uint64_t>(gid(fastest)) : std::nullopt;
+  refresh(group_state);
+  if (!solids_.empty()) place_solids(t_ + 0.5 * dt, false);  // the solids at the corrector's stage
+
+  // Corrector: rates at t^{n+1/2}; φ^{n+1} = φ^n + dt F^{n+1/2}, r^{n+1} = r^n + dt u^{n+1/2}.
+  compute_rates(p_.shifting);
+  if (has_free_) advance_bodies(dt, true);  // free bodies to t^{n+1}
+  const double shift_coef = -shift_A * p_.h * dt;  // times |u_i|: Lind et al. 2012, Khayyer et al. 2017
+  const double shift_max = 0.2 * p_.dx;
+#pragma omp parallel for schedule(static)
+  for (std::size_t q = 0; q < nf; ++q) {
+    const std::uint32_t i = FI[q];
+    for (int a = 0; a < D; ++a) {
+      const double uh = u0_[a][i] + 0.5 * dt * acc_[a][i];
+      x_[a][i] = x0_[a][i] + dt * uh;
+      u_[a][i] = u0_[a][i] + dt * acc_[a][i];
+    }
+    rho_[i] = rho0_[i] + dt * drho_[i];
+    pres_[i] = terms::pressure_from_density(rho_[i], p_.rho0, c2);
+    if (p_.shifting) {
+      // Shifting δr = -A h |u| dt ∇C (Lind et al. 2012; Khayyer, Gotoh & Shimizu 2017, with the
+      // anti-clumping term of Sun et al. 2017 in ∇C). Proportional to the particle's own motion,
+      // so fluid at rest is not stirred. Free-surface treatment: none for
+      // isolated particles, only tangential at the free surface and within one kernel support
+      // of it (where the truncated support would push particles out of the fluid), full in the bulk.
+      const double lam = lambda_[i];
+      if (lam < isolated_lambda) continue;
+      double s[D];
+      double sn = 0, speed2 = 0;
+      for (int a = 0; a < D; ++a) speed2 += u_[a][i] * u_[a][i];
+      const double coef = shift_coef * std::sqrt(speed2);
+      for (int a = 0; a < D; ++a) {
+        s[a] = coef * shift_[a][i];
+        sn += s[a] * normal_[a][i];
+      }
+      if (lam < surface_lambda || near_surface_[i])
+        for (int a = 0; a < D; ++a) s[a] -= sn * normal_[a][i];
+      double s2 = 0;
+      for (int a = 0; a < D; ++a) s2 += s[a] * s[a];
+      const double scale = s2 > shift_max * shift_max ? shift_max / std::sqrt(s2) : 1.0;
+      for (int a = 0; a < D; ++a) x_[a][i] += scale * s[a];
+    }
+  }
+  if (sponge_.enabled) apply_sponge(dt);
+  keep_inside_walls();
+  t_ += dt;
+  if (!solids_.empty()) {
+    place_solids(t_, false);  // where the next step's migration and the outputs find them
+    keep_outside_solids(dt);
+  }
+  ++steps_;
+  return dt;
+}
+
+template double Solver<2>::step();
+template double Solver<3>::step();
+
+}  // namespace sph

@@ -1,0 +1,148 @@
+// Neighbour lists: the half Verlet list of the scatter form (with solids), the full lists of the
+// gather form, and the rule that keeps them across steps (the displacement against the skin).
+#include "physics/solver.hpp"
+
+#include <algorithm>
+#include <cstring>
+#include <cmath>
+#include <limits>
+#include <numeric>
+#include <stdexcept>
+
+#include <Eigen/Dense>
+#include <omp.h>
+
+#include "physics/pair_terms.hpp"
+#include "physics/solver_internal.hpp"
+
+namespace sph {
+
+template <int D>
+double Solver<D>::list_displacement() const {
+  const std::size_t nf = fluid_idx_.size();
+  double m2 = 0;
+#pragma omp parallel for schedule(static) reduction(max : m2)
+  for (std::size_t q = 0; q < nf; ++q) {
+    double d2 = 0;
+    for (int a = 0; a < D; ++a) {
+      const double e = x_[a][fluid_idx_[q]] - x_build_[a][q];
+      d2 += e * e;
+    }
+    m2 = std::max(m2, d2);
+  }
+  return std::sqrt(m2);
+}
+
+template <int D>
+bool Solver<D>::keep_lists(const std::array<double, 3>& m, double dt) const {
+  // m: global max |u|², max |a|, max displacement since the build. 0.49: half the skin, less
+  // a margin for the rounding of the positions.
+  return gather_form() && lists_valid_ && list_age_ < max_list_age &&
+         m[2] + 0.5 * dt * std::sqrt(m[0]) < 0.49 * skin_;
+}
+
+template <int D>
+bool Solver<D>::rebuild_due() const {
+  if (!gather_form() || !lists_valid_) return true;
+  std::array<double, 3> m{};
+  if (global_dt_inputs_) {
+    m = {(*global_dt_inputs_)[0], (*global_dt_inputs_)[1], global_displacement_};
+  } else {
+    if (comm_) return true;  // no reduced inputs (not after a step): ranks could disagree
+    const auto d = dt_inputs();
+    m = {d[0], d[1], list_displacement()};
+  }
+  const double dt = p_.dt_fixed ? *p_.dt_fixed : dt_from({m[0], m[1]});
+  return !keep_lists(m, dt);
+}
+
+template <int D>
+void Solver<D>::build_half_list() {
+  const std::size_t n = key_.size();
+  const auto outside = static_cast<std::uint32_t>(cells_.lattice.cell_count());
+  const double rv = verlet_radius();
+  const double rv2 = rv * rv;
+  verlet_off_.assign(n + 1, 0);
+  verlet_j_.clear();
+  for (std::size_t k = 0; k < n; ++k) {
+    if (cells_.cell[k] != outside) {
+      double xk[D];
+      for (int a = 0; a < D; ++a) xk[a] = x_[a][k];
+      auto consider = [&](std::uint32_t j) {
+        double r2 = 0;
+        for (int a = 0; a < D; ++a) {
+          const double d = xk[a] - x_[a][j];
+          r2 += d * d;
+        }
+        if (r2 < rv2) verlet_j_.push_back(j);
+      };
+      const auto first = static_cast<std::uint32_t>(k + 1);
+      if (!need_[k]) {  // a ghost or a halo copy: only its pairs with owned fluid
+        for_each_fluid_near(cells_.cell[k], [&](std::uint32_t j) {
+          if (j >= first && need_[j]) consider(j);
+          return false;
+        });
+      } else {
+        for_each_neighbour_range(cells_.cell[k], [&](std::uint32_t b, std::uint32_t e) {
+          for (std::uint32_t j = std::max(b, first); j < e; ++j) consider(j);
+        });
+      }
+    }
+    verlet_off_[k + 1] = static_cast<std::uint32_t>(verlet_j_.size());
+  }
+}
+
+template <int D>
+void Solver<D>::build_gather_lists() {
+  // For every owned fluid particle i, every local particle j != i within support + skin, found
+  // through the stencil rows in ascending storage order. Summing over this list in its order is
+  // the order of the half list's scatter (the pairs (k, i) as k ascends, then (i, j) as j
+  // ascends), and it is each particle's alone: any thread count gives the same bits.
+  // Two passes, counting then filling in place: no per-thread buffer doubles the lists' memory at
+  // the peak (a build is rare once the lists are kept across steps).
+  const double rv = verlet_radius();
+  const double rv2 = rv * rv;
+  const std::size_t nf = fluid_idx_.size();
+  gl_off_.assign(nf + 1, 0);
+  auto each_candidate = [&](std::uint32_t i, auto&& fn) {
+    double xi[D];
+    for (int a = 0; a < D; ++a) xi[a] = x_[a][i];
+    for_each_neighbour_range(cells_.cell[i], [&](std::uint32_t b, std::uint32_t e) {
+      for (std::uint32_t j = b; j < e; ++j) {
+        double r2 = 0;
+        for (int a = 0; a < D; ++a) {
+          const double d = xi[a] - x_[a][j];
+          r2 += d * d;
+        }
+        if (r2 < rv2 && j != i) fn(j);
+      }
+    });
+  };
+#pragma omp parallel for schedule(dynamic, 256)
+  for (std::size_t q = 0; q < nf; ++q) {
+    std::uint32_t c = 0;
+    each_candidate(fluid_idx_[q], [&](std::uint32_t) { ++c; });
+    gl_off_[q + 1] = c;
+  }
+  for (std::size_t q = 0; q < nf; ++q) gl_off_[q + 1] += gl_off_[q];
+  gl_j_.resize(gl_off_[nf]);
+  gl_j_.shrink_to_fit();
+#pragma omp parallel for schedule(dynamic, 256)
+  for (std::size_t q = 0; q < nf; ++q) {
+    std::uint32_t* out = gl_j_.data() + gl_off_[q];
+    each_candidate(fluid_idx_[q], [&](std::uint32_t j) { *out++ = j; });
+  }
+}
+
+template double Solver<2>::list_displacement() const;
+template bool Solver<2>::keep_lists(const std::array<double, 3>&, double) const;
+template bool Solver<2>::rebuild_due() const;
+template void Solver<2>::build_half_list();
+template void Solver<2>::build_gather_lists();
+template double Solver<3>::list_displacement() const;
+template bool Solver<3>::keep_lists(const std::array<double, 3>&, double) const;
+template bool Solver<3>::rebuild_due() const;
+template void Solver<3>::build_half_list();
+template void Solver<3>::build_gather_lists();
+
+}  // namespace sph

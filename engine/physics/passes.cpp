@@ -1,0 +1,357 @@
+// The pair passes of the rates: the renormalised density gradient (gather form, threaded, and
+// scatter form with solids) and the force pass of the gather form; compute_rates runs them with
+// the halo refresh between. Each pair term is a pure function of pair_terms.hpp.
+#include "physics/solver.hpp"
+
+#include <algorithm>
+#include <cstring>
+#include <cmath>
+#include <limits>
+#include <numeric>
+#include <stdexcept>
+
+#include <Eigen/Dense>
+#include <omp.h>
+
+#include "physics/pair_terms.hpp"
+#include "physics/solver_internal.hpp"
+
+namespace sph {
+
+template <int D>
+void Solver<D>::density_gradient_pass() {
+  if (gather_form()) density_gradient_gather();
+  else density_gradient_scatter();
+}
+
+namespace {
+
+template <int D>
+double min_eigenvalue(const Eigen::Matrix<double, D, D>& B) {
+  if constexpr (D == 2) {
+    const double tr = B(0, 0) + B(1, 1);
+    const double diff = B(0, 0) - B(1, 1);
+    return 0.5 * tr - std::sqrt(0.25 * diff * diff + B(0, 1) * B(0, 1));
+  } else {
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, D, D>> es(B, Eigen::EigenvaluesOnly);
+    return es.eigenvalues()(0);
+  }
+}
+
+// λ_i, L_i <∇ρ>_i and the surface normal of one fluid particle from its sums: B (upper triangle),
+// G = Σ(ρj-ρi)∇W V and Γ = Σ∇W V, particle-major as the passes accumulate them.
+template <int D>
+void finish_gradient(const double* ai, double& lambda, double* grad, double* normal) {
+  using Mat = Eigen::Matrix<double, D, D>;
+  constexpr int NB = D * (D + 1) / 2;
+  Mat Bm;
+  int c = 0;
+  for (int a = 0; a < D; ++a)
+    for (int b = a; b < D; ++b, ++c) Bm(a, b) = Bm(b, a) = ai[c];
+  const double lam = min_eigenvalue<D>(Bm);
+  lambda = lam;
+  // L_i = B_i^{-1} (seed eq. 6). For a splash particle (λ below the isolated threshold) B is
+  // nearly singular and its inverse would amplify the gradient up to 1/λ: such a particle's
+  // δ-SPH term would then drive its density away (measured: a jet particle on the ceiling
+  // reaching the speed of sound). It uses the plain (unrenormalised) gradient instead.
+  Mat L = lam >= isolated_lambda ? Mat(Bm.inverse()) : Mat::Identity();
+  Eigen::Matrix<double, D, 1> Gv, Nv;
+  for (int a = 0; a < D; ++a) {
+    Gv(a) = ai[NB + a];
+    Nv(a) = ai[NB + D + a];
+  }
+  const Eigen::Matrix<double, D, 1> g = L * Gv;
+  Eigen::Matrix<double, D, 1> nrm = -(L * Nv);
+  const double nn = nrm.norm();
+  if (nn > 0) nrm /= nn;
+  for (int a = 0; a < D; ++a) {
+    grad[a] = g(a);
+    normal[a] = nrm(a);
+  }
+}
+}  // namespace
+
+template <int D>
+void Solver<D>::density_gradient_gather() {
+  const Kernel<D> K = kernel_;
+  const std::size_t n = rho_.size();
+  volume_.resize(n);
+#pragma omp parallel for schedule(static)
+  for (std::size_t i = 0; i < n; ++i) volume_[i] = mass_[i] / rho_[i];  // V_j = m_j / ρ_j
+  constexpr int NB = D * (D + 1) / 2;
+  constexpr int NA = NB + 2 * D;
+  const double s2 = K.support * K.support;
+  const double* Vol = volume_.data();
+  std::array<const double*, D> X;
+  for (int a = 0; a < D; ++a) X[a] = x_[a].data();
+  const double* R = rho_.data();
+  // The distance of each pair within the support is kept for the force pass (-1 for a pair of
+  // the list beyond it), beside the list.
+  const std::size_t nf = fluid_idx_.size();
+  nbr_r_.resize(gl_j_.size());
+  double* NR = nbr_r_.data();
+  const std::uint32_t* GJ = gl_j_.data();
+  const std::uint32_t* GO = gl_off_.data();
+  const std::uint32_t* FI = fluid_idx_.data();
+  // Each particle's own sums, over its list in order: the same bits for any thread count.
+#pragma omp parallel for schedule(dynamic, 64)
+  for (std::size_t q = 0; q < nf; ++q) {
+    const std::uint32_t i = FI[q];
+    double ai[NA] = {};
+    double xi[D];
+    for (int a = 0; a < D; ++a) xi[a] = X[a][i];
+    const double rho_i = R[i];
+    for (std::uint32_t m = GO[q]; m < GO[q + 1]; ++m) {
+      const std::uint32_t j = GJ[m];
+      double r[D];  // r_ij
+      double r2 = 0;
+      for (int a = 0; a < D; ++a) {
+        r[a] = xi[a] - X[a][j];
+        r2 += r[a] * r[a];
+      }
+      if (r2 >= s2) {
+        NR[m] = -1;
+        continue;
+      }
+      const double rr = std::sqrt(r2);
+      NR[m] = rr;
+      const double F = K.grad_factor(rr);
+      const double V_j = Vol[j];
+      const double w = terms::renormalisation_weight(F, V_j);
+      const double drho = R[j] - rho_i;  // G_i += drho F V_j r_ij
+      const double f = F * V_j;
+      int c = 0;
+      for (int a = 0; a < D; ++a)
+        for (int b = a; b < D; ++b, ++c) {
+          const double rab = r[a] * r[b];
+          ai[c] += w * rab;
+        }
+      for (int a = 0; a < D; ++a) {
+        ai[NB + a] += drho * f * r[a];
+        ai[NB + D + a] += f * r[a];
+      }
+    }
+    double g[D], nrm[D];
+    finish_gradient<D>(ai, lambda_[i], g, nrm);
+    for (int a = 0; a < D; ++a) {
+      grad_[a][i] = g[a];
+      normal_[a][i] = nrm[a];
+    }
+  }
+}
+
+template <int D>
+void Solver<D>::density_gradient_scatter() {
+  const Kernel<D> K = kernel_;
+  const std::size_t n = rho_.size();
+  volume_.resize(n);
+  for (std::size_t i = 0; i < n; ++i) volume_[i] = mass_[i] / rho_[i];  // V_j = m_j / ρ_j
+  using Mat = Eigen::Matrix<double, D, D>;
+  constexpr int NB = D * (D + 1) / 2;
+  const double s2 = K.support * K.support;
+  const double* Vol = volume_.data();
+  std::array<const double*, D> X;
+  for (int a = 0; a < D; ++a) X[a] = x_[a].data();
+  const double* R = rho_.data();
+  // Accumulators, particle-major: B (upper triangle), G = Σ(ρj-ρi)∇W V, Γ = Σ∇W V.
+  constexpr int NA = NB + 2 * D;
+  acc_a_.assign(n * NA, 0.0);
+  double* A = acc_a_.data();
+  // The pairs within the support, and their distances, are kept for the force pass.
+  nbr_off_.assign(n + 1, 0);
+  nbr_j_.resize(verlet_j_.size());
+  nbr_r_.resize(verlet_j_.size());
+  std::uint32_t* NJ = nbr_j_.data();
+  double* NR = nbr_r_.data();
+  const std::uint32_t* VJ = verlet_j_.data();
+  const std::uint32_t* VO = verlet_off_.data();
+  std::uint32_t count = 0;
+  for (std::size_t k = 0; k < n; ++k) {
+    double ak[NA];
+    for (int c = 0; c < NA; ++c) ak[c] = A[k * NA + c];
+    double xk[D];
+    for (int a = 0; a < D; ++a) xk[a] = X[a][k];
+    const double rho_k = R[k], V_k = Vol[k];
+    for (std::uint32_t m = VO[k]; m < VO[k + 1]; ++m) {
+      const std::uint32_t j = VJ[m];
+      double r[D];  // r_kj
+      double r2 = 0;
+      for (int a = 0; a < D; ++a) {
+        r[a] = xk[a] - X[a][j];
+        r2 += r[a] * r[a];
+      }
+      if (r2 >= s2) continue;
+      const double rr = std::sqrt(r2);
+      NJ[count] = j;
+      NR[count] = rr;
+      ++count;
+      const double F = K.grad_factor(rr);
+      const double V_j = Vol[j];
+      const double wk = terms::renormalisation_weight(F, V_j), wj = terms::renormalisation_weight(F, V_k);
+      const double drho = R[j] - rho_k;  // G_k += drho F V_j r_kj;  G_j += drho F V_k r_kj
+      const double fk = F * V_j, fj = F * V_k;
+      double* aj = &A[static_cast<std::size_t>(j) * NA];
+      int c = 0;
+      for (int a = 0; a < D; ++a)
+        for (int b = a; b < D; ++b, ++c) {
+          const double rab = r[a] * r[b];
+          ak[c] += wk * rab;
+          aj[c] += wj * rab;
+        }
+      for (int a = 0; a < D; ++a) {
+        ak[NB + a] += drho * fk * r[a];
+        aj[NB + a] += drho * fj * r[a];
+        ak[NB + D + a] += fk * r[a];
+        aj[NB + D + a] -= fj * r[a];
+      }
+    }
+    nbr_off_[k + 1] = count;
+    for (int c = 0; c < NA; ++c) A[k * NA + c] = ak[c];
+  }
+  for (const std::uint32_t i : fluid_idx_) {
+    const double* ai = &A[static_cast<std::size_t>(i) * NA];
+    Mat Bm;
+    int c = 0;
+    for (int a = 0; a < D; ++a)
+      for (int b = a; b < D; ++b, ++c) Bm(a, b) = Bm(b, a) = ai[c];
+    const double lam = min_eigenvalue<D>(Bm);
+    lambda_[i] = lam;
+    // L_i = B_i^{-1} (seed eq. 6). For a splash particle (λ below the isolated threshold) B is
+    // nearly singular and its inverse would amplify the gradient up to 1/λ: such a particle's
+    // δ-SPH term would then drive its density away (measured: a jet particle on the ceiling
+    // reaching the speed of sound). It uses the plain (unrenormalised) gradient instead.
+    Mat L = lam >= isolated_lambda ? Mat(Bm.inverse()) : Mat::Identity();
+    Eigen::Matrix<double, D, 1> Gv, Nv;
+    for (int a = 0; a < D; ++a) {
+      Gv(a) = ai[NB + a];
+      Nv(a) = ai[NB + D + a];
+    }
+    const Eigen::Matrix<double, D, 1> g = L * Gv;
+    Eigen::Matrix<double, D, 1> nrm = -(L * Nv);
+    const double nn = nrm.norm();
+    if (nn > 0) nrm /= nn;
+    for (int a = 0; a < D; ++a) {
+      grad_[a][i] = g(a);
+      normal_[a][i] = nrm(a);
+    }
+  }
+}
+
+template <int D>
+template <bool Delta, bool Shift>
+void Solver<D>::force_pass_dispatch() {
+  // The pass as it was before solids, word for word, for a case without them (see ghost_pass_tank);
+  // with solids, the same pass that also sums the fluid's force on each solid (solver_solids.cpp).
+  if (solids_.empty()) force_pass<Delta, Shift>();
+  else force_pass_solids<Delta, Shift>();
+}
+
+template <int D>
+template <bool Delta, bool Shift>
+void Solver<D>::force_pass() {
+  // Gather form: each owned fluid particle sums the terms of its pairs within the support (the
+  // density-gradient pass's list of them), in its list's order, alone: any thread count gives
+  // the same bits. Each term is the scatter form's k-side term of the pair (i, j).
+  const Kernel<D> K = kernel_;
+  const double* Vol = volume_.data();
+  const double alpha_h_c = p_.alpha * p_.h * p_.c0;
+  const double eps_h2 = visc_eps * p_.h * p_.h;
+  const double delta_h_c = p_.delta * p_.h * p_.c0;
+  const double inv_W_dx = 1.0 / K.value(p_.dx);
+  std::array<const double*, D> X, U, Gr;
+  for (int a = 0; a < D; ++a) {
+    X[a] = x_[a].data();
+    U[a] = u_[a].data();
+    Gr[a] = grad_[a].data();
+  }
+  const double* R = rho_.data();
+  const double* P = pres_.data();
+  const double* Lam = lambda_.data();
+  // Accumulators: pressure term (before 1/ρ), viscous term, shifting ∇C, divergence (before ρ),
+  // δ diffusion (before δ h c), near-surface flag.
+  constexpr int NF = 3 * D + 3;
+  constexpr int AP = 0, AV = D, SH = 2 * D, DIV = 3 * D, DIF = 3 * D + 1, NEAR = 3 * D + 2;
+  const std::uint32_t* GJ = gl_j_.data();
+  const double* NR = nbr_r_.data();
+  const std::uint32_t* GO = gl_off_.data();
+  const std::uint32_t* FI = fluid_idx_.data();
+  const std::size_t nf = fluid_idx_.size();
+  double max_acc = 0;
+#pragma omp parallel for schedule(dynamic, 64) reduction(max : max_acc)
+  for (std::size_t q = 0; q < nf; ++q) {
+    const std::uint32_t i = FI[q];
+    double ai[NF] = {};
+    double xi[D], ui[D], gi[D];
+    for (int a = 0; a < D; ++a) {
+      xi[a] = X[a][i];
+      ui[a] = U[a][i];
+      gi[a] = Gr[a][i];
+    }
+    const double rho_i = R[i], p_i = P[i];
+    for (std::uint32_t m = GO[q]; m < GO[q + 1]; ++m) {
+      const double rr = NR[m];
+      if (rr < 0) continue;  // beyond the support now
+      const std::uint32_t j = GJ[m];
+      double r[D];  // r_ij
+      for (int a = 0; a < D; ++a) r[a] = xi[a] - X[a][j];
+      const double r2 = rr * rr;
+      const double F = K.grad_factor(rr);
+      const double V_j = Vol[j];
+      double ur = 0;  // u_ij · r_ij
+      for (int a = 0; a < D; ++a) ur += (ui[a] - U[a][j]) * r[a];
+      const double cp = terms::pressure(p_i, P[j], F, V_j);
+      const double cv = terms::viscosity(alpha_h_c, ur, r2, eps_h2, F, V_j);
+      ai[DIV] += terms::divergence(ur, F, V_j);
+      if constexpr (Delta) {
+        double gr = 0;
+        for (int a = 0; a < D; ++a) gr += (gi[a] + Gr[a][j]) * r[a];
+        ai[DIF] += terms::density_diffusion(rho_i, R[j], gr, F, V_j);
+      }
+      double cs = 0;
+      if constexpr (Shift) {
+        const double W = K.value(rr);
+        cs = terms::shifting(W, inv_W_dx, F, V_j);
+        if (Lam[j] < surface_lambda) ai[NEAR] = 1;
+      }
+      for (int a = 0; a < D; ++a) {
+        ai[AP + a] += cp * r[a];
+        ai[AV + a] += cv * r[a];
+        if constexpr (Shift) ai[SH + a] += cs * r[a];
+      }
+    }
+    double a2 = 0;
+    for (int a = 0; a < D; ++a) {
+      const double acc = ai[AP + a] / rho_i + ai[AV + a] + p_.gravity[a];
+      acc_[a][i] = acc;
+      a2 += acc * acc;
+      if constexpr (Shift) shift_[a][i] = ai[SH + a];
+    }
+    if constexpr (Shift) near_surface_[i] = ai[NEAR] != 0;
+    max_acc = std::max(max_acc, a2);
+    drho_[i] = rho_i * ai[DIV] + (Delta ? delta_h_c * ai[DIF] : 0.0);
+  }
+  max_acc_ = std::sqrt(max_acc);
+}
+
+template <int D>
+void Solver<D>::compute_rates(bool with_shifting) {
+  ghost_pass();  // owned and halo ghosts: no refresh (see select_active_ghosts)
+  density_gradient_pass();
+  refresh(group_gradient);
+  const bool delta = p_.delta > 0;
+  if (delta && with_shifting) force_pass_dispatch<true, true>();
+  else if (delta) force_pass_dispatch<true, false>();
+  else if (with_shifting) force_pass_dispatch<false, true>();
+  else force_pass_dispatch<false, false>();
+}
+
+template void Solver<2>::density_gradient_pass();
+template void Solver<2>::density_gradient_gather();
+template void Solver<2>::density_gradient_scatter();
+template void Solver<2>::compute_rates(bool);
+template void Solver<3>::density_gradient_pass();
+template void Solver<3>::density_gradient_gather();
+template void Solver<3>::density_gradient_scatter();
+template void Solver<3>::compute_rates(bool);
+
+}  // namespace sph

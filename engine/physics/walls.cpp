@@ -1,0 +1,246 @@
+// Ghost walls (Marrone et al. 2011): which ghosts a step needs and the fluid near each one's
+// node, their MLS interpolation, the mirror for fluid that crossed a wall, and the halo widths
+// that the ghosts' nodes need from the comm layer.
+#include "physics/solver.hpp"
+
+#include <algorithm>
+#include <cstring>
+#include <cmath>
+#include <limits>
+#include <numeric>
+#include <stdexcept>
+
+#include <Eigen/Dense>
+#include <omp.h>
+
+#include "physics/pair_terms.hpp"
+#include "physics/solver_internal.hpp"
+
+namespace sph {
+
+template <int D>
+void Solver<D>::select_active_ghosts() {
+  // A ghost's values matter in this step only if a fluid particle (owned or a halo copy) can come
+  // within the kernel support of it, or it lies in a pressure probe's support. Those ghosts are
+  // active: each keeps the fluid particles within support + skin of its node, in the canonical
+  // order, for ghost_pass. Inactive ghosts hold the dry-wall state (p = 0, ρ = ρ0, u = 0) that
+  // ghost_pass gives a node with no fluid.
+  // Halo copies of ghosts are selected and interpolated here too, not refreshed from their owner:
+  // the halo (halo_width) holds every fluid particle within support + skin of the node of any
+  // ghost that owned fluid can reach, so such a ghost gets the same neighbours in the same order,
+  // hence the same bits, as on its owner. A halo ghost that only halo fluid reaches may have an
+  // incomplete node neighbourhood, but no owned particle pairs with it.
+  const double rv = verlet_radius();
+  const double rv2 = rv * rv;
+  const double s2 = kernel_.support * kernel_.support;
+  const auto outside = static_cast<std::uint32_t>(cells_.lattice.cell_count());
+  ghost_active_.clear();
+  gnode_off_.assign(1, 0);
+  gnode_j_.clear();
+  // fn(j) for each fluid particle within sqrt(r2max) of c, until fn returns true.
+  auto fluid_within = [&](std::uint32_t cell, const double* c, double r2max, auto&& fn) {
+    if (cell >= outside) return;
+    for_each_fluid_near(cell, [&](std::uint32_t j) {
+      double r2 = 0;
+      for (int a = 0; a < D; ++a) r2 += (x_[a][j] - c[a]) * (x_[a][j] - c[a]);
+      return r2 < r2max && fn(j);
+    });
+  };
+  auto select = [&](std::uint32_t g) {
+    double xg[D];
+    for (int a = 0; a < D; ++a) xg[a] = x_[a][g];
+    bool active = false;
+    for (const auto& pr : probes_) {
+      double r2 = 0;
+      for (int a = 0; a < D; ++a) r2 += (xg[a] - pr[a]) * (xg[a] - pr[a]);
+      active = active || r2 < s2;
+    }
+    if (!active) fluid_within(cells_.cell[g], xg, rv2, [&](std::uint32_t) { return active = true; });
+    if (!active) {
+      pres_[g] = 0.0;
+      rho_[g] = p_.rho0;
+      mass_[g] = p_.rho0 * p_.volume;
+      for (int a = 0; a < D; ++a) u_[a][g] = 0.0;  // grad_ is zero after the sort
+      return;
+    }
+    const GhostNode<D>& gn = ghosts_[static_cast<std::size_t>(ghost_ref_[g])];
+    ghost_active_.push_back(g);
+    fluid_within(gn.node_cell, gn.node.data(), rv2, [&](std::uint32_t j) {
+      gnode_j_.push_back(j);
+      return false;
+    });
+    gnode_off_.push_back(static_cast<std::uint32_t>(gnode_j_.size()));
+  };
+  for (const std::uint32_t g : ghost_idx_) select(g);
+  for (const std::uint32_t g : halo_ghost_idx_) select(g);
+}
+
+template <int D>
+void Solver<D>::ghost_pass() {
+  if (solids_.empty()) ghost_pass_tank();
+  else ghost_pass_solids();
+}
+
+// The tank's walls alone: this function is the ghost pass as it was before solids existed, kept
+// apart, word for word and out of line, so a case without solids gives the same bits as before
+// (with -march=native, GCC's FMA contraction depends on the code around an expression: a version
+// of this loop with a solid branch in it changed the 2D dam break's results in the 9th digit after
+// 400 steps). ghost_pass_solids is the same interpolation with the solids' wall conditions.
+template <int D>
+void Solver<D>::ghost_pass_tank() {
+  const Kernel<D> K = kernel_;  // a local copy: stores through array pointers cannot alias it
+  using Mat = Eigen::Matrix<double, D + 1, D + 1>;
+  using Vec = Eigen::Matrix<double, D + 1, 1>;
+  const double s2 = kernel_.support * kernel_.support;
+  const double inv_h = 1.0 / p_.h;
+  const double c2 = p_.c0 * p_.c0;
+  const double* M = mass_.data();
+  const std::size_t n_active = ghost_active_.size();
+  // Each active ghost from its own node's list: the same bits for any thread count.
+#pragma omp parallel for schedule(dynamic, 32)
+  for (std::size_t q = 0; q < n_active; ++q) {
+    const std::uint32_t g = ghost_active_[q];
+    const GhostNode<D>& gn = ghosts_[static_cast<std::size_t>(ghost_ref_[g])];
+    // A = Σ w d dᵀ, F = Σ w d [ρ, u]ᵀ (one column per field), d = (1, (x_j - node)/h).
+    Mat A = Mat::Zero();
+    Mat F = Mat::Zero();
+    double lo[D + 1], hi[D + 1];  // range of each field over the node's neighbours
+    for (int c = 0; c <= D; ++c) {
+      lo[c] = std::numeric_limits<double>::infinity();
+      hi[c] = -std::numeric_limits<double>::infinity();
+    }
+    int count = 0;
+    for (std::uint32_t m = gnode_off_[q]; m < gnode_off_[q + 1]; ++m) {
+      const std::uint32_t j = gnode_j_[m];
+      Vec d;
+      d(0) = 1;
+      double r2 = 0;
+      for (int a = 0; a < D; ++a) {
+        const double da = x_[a][j] - gn.node[a];
+        r2 += da * da;
+        d(a + 1) = da * inv_h;
+      }
+      if (r2 >= s2) continue;
+      const double w = K.value(std::sqrt(r2)) * M[j] / rho_[j];
+      Vec f;
+      f(0) = rho_[j];
+      for (int a = 0; a < D; ++a) f(a + 1) = u_[a][j];
+      for (int c = 0; c <= D; ++c) {
+        lo[c] = std::min(lo[c], f(c));
+        hi[c] = std::max(hi[c], f(c));
+      }
+      A.noalias() += w * d * d.transpose();
+      F.noalias() += (w * d) * f.transpose();
+      ++count;
+    }
+    double rho_n = p_.rho0;
+    std::array<double, D> u_n{}, grad_n{};
+    if (count > 0) {
+      // Shepard values: the first row of F over Σw.
+      rho_n = F(0, 0) / A(0, 0);
+      for (int a = 0; a < D; ++a) u_n[a] = F(0, a + 1) / A(0, 0);
+      // Linear MLS (exact for linear fields) when the node is well surrounded and the fit
+      // interpolates: a density outside the range of the data it came from is an extrapolation
+      // (a thin film on the wall, a splash) and keeps the Shepard value, with no gradient.
+      // Velocities are clamped to their data range for the same reason.
+      Eigen::LDLT<Mat> ldlt(A);
+      if (count > D + 2 && ldlt.info() == Eigen::Success && ldlt.rcond() > 1e-4) {
+        const Mat C = ldlt.solve(F);  // column c: value and scaled gradient of field c
+        const double tol = 1e-9 * p_.rho0;
+        if (C(0, 0) >= lo[0] - tol && C(0, 0) <= hi[0] + tol) {
+          rho_n = C(0, 0);
+          for (int a = 0; a < D; ++a) grad_n[a] = C(a + 1, 0) * inv_h;
+        }
+        for (int a = 0; a < D; ++a) u_n[a] = std::clamp(C(0, a + 1), lo[a + 1], hi[a + 1]);
+      }
+    }
+    // Pressure: the node's value plus the hydrostatic increment to the ghost (Marrone 2011),
+    // i.e. ∂p/∂n = ρ g·n at the wall.
+    double dp = 0;
+    for (int a = 0; a < D; ++a) dp += p_.gravity[a] * (x_[a][g] - gn.node[a]);
+    // No tension at a wall: a ghost never pulls fluid toward it. A splash or a thin film on the
+    // wall has p < 0 at its node; mirrored into the ghost, that suction drew film particles
+    // through the wall and drove them faster than c0 (measured: the 3D dam break's run-up).
+    const double p_g = count > 0 ? std::max(0.0, terms::pressure_from_density(rho_n, p_.rho0, c2) + rho_n * dp) : 0.0;
+    pres_[g] = p_g;
+    rho_[g] = terms::density_from_pressure(p_g, p_.rho0, c2);
+    // Ghosts sit on the wall lattice: V = dx^D.
+    mass_[g] = rho_[g] * p_.volume;
+    for (int a = 0; a < D; ++a) {
+      grad_[a][g] = grad_n[a];
+      const bool flip = p_.no_slip || ((gn.mirror >> a) & 1u);
+      u_[a][g] = flip ? -u_n[a] : u_n[a];
+    }
+  }
+}
+
+template <int D>
+void Solver<D>::keep_inside_walls() {
+  // Ghost walls repel only through pressure; a particle that still crosses a wall surface is
+  // mirrored back (and counted, so a run can show that it never happened).
+  for (const std::uint32_t i : fluid_idx_) {
+    for (int a = 0; a < D; ++a) {
+      double& xa = x_[a][i];
+      if (xa < tank_.min[a]) {
+        xa = 2 * tank_.min[a] - xa;
+        u_[a][i] = std::abs(u_[a][i]);
+        ++wall_reflections_;
+      } else if (xa > tank_.max[a] && !(open_top_ && a == vertical_axis)) {
+        xa = 2 * tank_.max[a] - xa;
+        u_[a][i] = -std::abs(u_[a][i]);
+        ++wall_reflections_;
+      }
+    }
+  }
+}
+
+template <int D>
+double Solver<D>::halo_width() const {
+  // Per axis, with rv the Verlet radius (the support plus the skin the fluid may move within a
+  // step), for the interpolation of the ghosts, whose MLS needs the fluid within rv of the node:
+  // - an owned ghost: with the subdomain edge inside the wall, its node lies up to
+  //   2 (layers - 1/2) dx outside the box (a ghost at depth d has its node at 2d from it);
+  // - a halo ghost that owned fluid can reach (every rank interpolates those itself): it lies
+  //   within rv of the box, and its node no further out (a node is mirrored towards the fluid,
+  //   never away from a box that holds fluid), so the node's fluid lies within 2 rv.
+  // Either covers the Verlet radius that pairs need.
+  const double rv = verlet_radius();
+  const double tank = std::max(2.0 * (wall_layers_ - 0.5) * p_.dx + rv, 2.0 * rv);
+  // A solid ghost's node lies up to 2 (layers - 1/2) dx from it in any direction (not always
+  // towards the fluid that reaches the ghost: a plate's other side), so a halo ghost within rv of
+  // the box has its node's fluid within 2 rv + 2 (layers - 1/2) dx.
+  if (!solids_.empty()) return std::max(tank, 2.0 * rv + 2.0 * (wall_layers_ - 0.5) * p_.dx);
+  return tank;
+}
+
+template <int D>
+double Solver<D>::halo_width_of(const double* rec) const {
+  // Every particle a neighbour's fluid can pair with lies within the Verlet radius of its box.
+  // The wider halo serves only the MLS of the neighbour's ghosts (its own and its halo copies),
+  // whose nodes lie within (layers - 1/2) dx of a wall: only fluid within that plus the Verlet
+  // radius of a wall needs it.
+  const double rv = verlet_radius();
+  if (record_is_ghost(rec)) return rv;
+  const double reach = (wall_layers_ - 0.5) * p_.dx + rv;
+  for (int a = 0; a < D; ++a) {
+    if (rec[a] - tank_.min[a] < reach) return halo_width();
+    if (tank_.max[a] - rec[a] < reach && !(open_top_ && a == vertical_axis)) return halo_width();
+  }
+  if (!solids_.empty() && near_solid(rec)) return halo_width();
+  return rv;
+}
+
+template void Solver<2>::select_active_ghosts();
+template void Solver<2>::ghost_pass();
+template void Solver<2>::ghost_pass_tank();
+template void Solver<2>::keep_inside_walls();
+template double Solver<2>::halo_width() const;
+template double Solver<2>::halo_width_of(const double*) const;
+template void Solver<3>::select_active_ghosts();
+template void Solver<3>::ghost_pass();
+template void Solver<3>::ghost_pass_tank();
+template void Solver<3>::keep_inside_walls();
+template double Solver<3>::halo_width() const;
+template double Solver<3>::halo_width_of(const double*) const;
+
+}  // namespace sph
