@@ -53,44 +53,77 @@ Exchange<D>::Exchange(MPI_Comm comm, Decomposition<D> decomposition, double halo
 }
 
 template <int D>
-std::vector<std::vector<double>> Exchange<D>::exchange(const std::vector<std::vector<double>>& buf, int tag, int phase) {
-  // One round of messages: every send is posted, then each neighbour's message is probed for
-  // its size and received (the sizes need no round of their own).
+void Exchange<D>::number_imports(CommPlan& plan, std::uint32_t first_slot, int tag, int phase) {
   CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[phase]};
-  const std::size_t nn = nbrs_.size();
-  std::vector<MPI_Request> req(nn);
-  for (std::size_t k = 0; k < nn; ++k)
-    MPI_Isend(buf[k].data(), static_cast<int>(buf[k].size()), MPI_DOUBLE, nbrs_[k], tag, comm_, &req[k]);
-  std::vector<std::vector<double>> in(nn);
+  const std::size_t nn = plan.ranks.size();
+  std::vector<std::uint64_t> out(nn), in(nn);
+  std::vector<MPI_Request> req(2 * nn, MPI_REQUEST_NULL);
   for (std::size_t k = 0; k < nn; ++k) {
-    MPI_Status st;
-    MPI_Probe(nbrs_[k], tag, comm_, &st);
-    int count = 0;
-    MPI_Get_count(&st, MPI_DOUBLE, &count);
-    in[k].resize(static_cast<std::size_t>(count));
-    MPI_Recv(in[k].data(), count, MPI_DOUBLE, nbrs_[k], tag, comm_, MPI_STATUS_IGNORE);
+    MPI_Irecv(&in[k], 1, MPI_UINT64_T, plan.ranks[k], tag, comm_, &req[k]);
+    out[k] = plan.exports[k].size();
+    MPI_Isend(&out[k], 1, MPI_UINT64_T, plan.ranks[k], tag, comm_, &req[nn + k]);
   }
-  MPI_Waitall(static_cast<int>(nn), req.data(), MPI_STATUSES_IGNORE);
-  return in;
+  MPI_Waitall(static_cast<int>(req.size()), req.data(), MPI_STATUSES_IGNORE);
+  plan.imports.assign(nn, {});
+  std::uint32_t next = first_slot;
+  for (std::size_t k = 0; k < nn; ++k)
+    for (std::uint64_t c = 0; c < in[k]; ++c) plan.imports[k].push_back(next++);
 }
 
 template <int D>
-void Exchange<D>::redistribute(Solver<D>& s) {
-  constexpr int rs = Solver<D>::group_size(Solver<D>::group_record);
+void Exchange<D>::post(const CommPlan& plan, const FieldSet& f, int tag, int phase, Transfer& t) {
+  CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[phase]};
+  const std::size_t nn = plan.ranks.size();
+  t.phase = phase;
+  t.bytes = f.bytes();
+  t.out.resize(nn);
+  t.in.resize(nn);
+  t.req.assign(2 * nn, MPI_REQUEST_NULL);
+  for (std::size_t k = 0; k < nn; ++k) {
+    t.in[k].resize(plan.imports[k].size() * t.bytes);
+    MPI_Irecv(t.in[k].data(), static_cast<int>(t.in[k].size()), MPI_BYTE, plan.ranks[k], tag, comm_, &t.req[k]);
+  }
+  for (std::size_t k = 0; k < nn; ++k) {
+    t.out[k].resize(plan.exports[k].size() * t.bytes);
+    f.pack(plan.exports[k], t.out[k].data());
+    MPI_Isend(t.out[k].data(), static_cast<int>(t.out[k].size()), MPI_BYTE, plan.ranks[k], tag, comm_, &t.req[nn + k]);
+  }
+}
+
+template <int D>
+void Exchange<D>::complete(const CommPlan& plan, FieldSet& f, Transfer& t) {
+  CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[t.phase]};
+  const std::size_t nn = plan.ranks.size();
+  std::vector<MPI_Status> st(t.req.size());
+  MPI_Waitall(static_cast<int>(t.req.size()), t.req.data(), st.data());
+  for (std::size_t k = 0; k < nn; ++k) {
+    int got = 0;
+    MPI_Get_count(&st[k], MPI_BYTE, &got);
+    if (static_cast<std::size_t>(got) != t.in[k].size())
+      throw std::runtime_error("halo message from rank " + std::to_string(plan.ranks[k]) + " has the wrong size");
+    f.unpack(plan.imports[k], t.in[k].data());
+  }
+  t.phase = -1;
+}
+
+template <int D>
+MigrationPlan Exchange<D>::plan_migration(const std::array<const double*, D>& x, const std::uint8_t* owned,
+                                          const std::uint64_t* key, std::size_t n) {
   const std::size_t nn = nbrs_.size();
   // Migration: owned particles that left this subdomain go to the adjacent one that holds them.
-  std::vector<std::uint32_t> keep;
-  std::vector<std::vector<double>> out(nn);
+  MigrationPlan plan;
+  plan.ranks = nbrs_;
+  plan.exports.assign(nn, {});
   const SubdomainBox<D> mine = dec_.box(rank_);
   const bool count_flow = !initial_ && !moved_;
   moved_ = false;
-  for (std::size_t i = 0; i < s.size(); ++i) {
-    if (!s.owned(i)) continue;  // old halo copies are dropped
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!owned[i]) continue;  // old halo copies are dropped
     double pos[D];
-    for (int a = 0; a < D; ++a) pos[a] = s.x()[a][i];
+    for (int a = 0; a < D; ++a) pos[a] = x[a][i];
     const int dest = dec_.owner(pos);
     if (dest == rank_) {
-      keep.push_back(static_cast<std::uint32_t>(i));
+      plan.keep.push_back(static_cast<std::uint32_t>(i));
       continue;
     }
     // First call: every rank built the whole (identical) particle set and keeps its own share,
@@ -99,8 +132,10 @@ void Exchange<D>::redistribute(Solver<D>& s) {
     std::size_t k = 0;
     while (k < nn && nbrs_[k] != dest) ++k;
     if (k == nn || fault_ == "jump") {
+      const bool ghost = (key[i] & Solver<D>::ghost_bit) != 0;
       std::ostringstream m;
-      m << "particle " << (s.is_ghost(i) ? "(wall) " : "") << s.gid(i) << " at (" << pos[0] << ", " << pos[1];
+      m << "particle " << (ghost ? "(wall) " : "") << (key[i] & ~Solver<D>::ghost_bit) << " at (" << pos[0] << ", "
+        << pos[1];
       if (D == 3) m << ", " << pos[2];
       m << ") jumped from subdomain " << rank_ << " past its neighbours into subdomain " << dest;
       throw std::runtime_error(m.str());
@@ -116,107 +151,70 @@ void Exchange<D>::redistribute(Solver<D>& s) {
         if (pos[a] < mine.lo[a]) lo = std::max(lo, mine.lo[a] - pos[a]);
         if (pos[a] >= mine.hi[a]) hi = std::max(hi, pos[a] - mine.hi[a]);
       }
-    const std::size_t at = out[k].size();
-    out[k].resize(at + rs);
-    s.pack(Solver<D>::group_record, i, &out[k][at]);
+    plan.exports[k].push_back(static_cast<std::uint32_t>(i));
   }
-  const auto arrived = exchange(out, 100, phase_migrate);
-  std::vector<double> arrivals;
-  for (const auto& v : arrived) arrivals.insert(arrivals.end(), v.begin(), v.end());
+  number_imports(plan, static_cast<std::uint32_t>(plan.keep.size()), 100, phase_migrate);
+  initial_ = false;
+  return plan;
+}
 
-  // Halo: every owned particle within the halo width of an adjacent subdomain is copied there.
-  // Evaluate on the new owned set: kept particles, then arrivals, as rebuild() lays them out.
-  std::vector<double> owned_records((keep.size()) * rs);
-  for (std::size_t k = 0; k < keep.size(); ++k) s.pack(Solver<D>::group_record, keep[k], &owned_records[k * rs]);
-  owned_records.insert(owned_records.end(), arrivals.begin(), arrivals.end());
-  const std::size_t n_owned = owned_records.size() / rs;
-  std::vector<std::vector<double>> halo_out(nn);
-  send_.assign(nn, {});
-  // Each particle's own halo width (see Solver::halo_width_of).
-  std::vector<double> width(n_owned);
-  for (std::size_t p = 0; p < n_owned; ++p) {
-    width[p] = std::min(halo_, s.halo_width_of(&owned_records[p * rs])) - thin_;
-    if (narrow_ > 0) width[p] = std::min(width[p], narrow_);
+template <int D>
+void Exchange<D>::migrate(const MigrationPlan& plan, FieldSet& f) {
+  Transfer t;
+  post(plan, f, 101, phase_migrate, t);
+  // The kept elements first, in their order, then the arrivals (complete) after them.
+  std::vector<std::byte> kept(plan.keep.size() * f.bytes());
+  f.pack(plan.keep, kept.data());
+  f.resize(plan.keep.size() + plan.import_count());
+  std::vector<std::uint32_t> first(plan.keep.size());
+  for (std::size_t k = 0; k < first.size(); ++k) first[k] = static_cast<std::uint32_t>(k);
+  f.unpack(first, kept.data());
+  complete(plan, f, t);
+}
+
+template <int D>
+std::vector<std::vector<std::uint32_t>> Exchange<D>::halo_exports(const std::array<const double*, D>& x,
+                                                                  const double* width, std::size_t n) const {
+  // Every owned particle within its halo width of an adjacent subdomain is copied there.
+  const std::size_t nn = nbrs_.size();
+  std::vector<std::vector<std::uint32_t>> exports(nn);
+  // Each particle's own halo width (see Solver::halo_width_of), capped at the widest.
+  std::vector<double> w(n);
+  for (std::size_t p = 0; p < n; ++p) {
+    w[p] = std::min(halo_, width[p]) - thin_;
+    if (narrow_ > 0) w[p] = std::min(w[p], narrow_);
   }
   for (std::size_t k = 0; k < nn; ++k) {
     const SubdomainBox<D> b = dec_.box(nbrs_[k]);
-    for (std::size_t p = 0; p < n_owned; ++p) {
-      const double* rec = &owned_records[p * rs];  // record starts with the position
-      const double w = width[p];
+    for (std::size_t p = 0; p < n; ++p) {
       bool in = true;
-      for (int a = 0; a < D; ++a) in = in && rec[a] >= b.lo[a] - w && rec[a] < b.hi[a] + w;
-      if (!in) continue;
-      // Refreshes move fluid only: every rank interpolates its halo ghosts itself.
-      if (!Solver<D>::record_is_ghost(rec)) send_[k].push_back(static_cast<std::uint32_t>(p));
-      halo_out[k].insert(halo_out[k].end(), rec, rec + rs);
+      for (int a = 0; a < D; ++a) in = in && x[a][p] >= b.lo[a] - w[p] && x[a][p] < b.hi[a] + w[p];
+      if (in) exports[k].push_back(static_cast<std::uint32_t>(p));
     }
   }
-  const auto halo_in = exchange(halo_out, 200, phase_halo);
-  std::vector<double> halo;
-  recv_.assign(nn, {});
-  std::uint32_t next = static_cast<std::uint32_t>(n_owned);
-  halo_count_ = 0;
-  for (std::size_t k = 0; k < nn; ++k) {
-    const std::size_t count = halo_in[k].size() / rs;
-    for (std::size_t c = 0; c < count; ++c, ++next)
-      if (!Solver<D>::record_is_ghost(&halo_in[k][c * rs])) recv_[k].push_back(next);
-    halo_count_ += count;
-    halo.insert(halo.end(), halo_in[k].begin(), halo_in[k].end());
-  }
-  s.rebuild(keep, arrivals, halo);
-  plan_nbrs_ = nbrs_;
-  initial_ = false;
+  return exports;
 }
 
 template <int D>
-void Exchange<D>::reordered(const std::vector<std::uint32_t>& order) {
-  std::vector<std::uint32_t> where(order.size());
-  for (std::size_t k = 0; k < order.size(); ++k) where[order[k]] = static_cast<std::uint32_t>(k);
-  for (auto* lists : {&send_, &recv_})
-    for (auto& l : *lists)
-      for (auto& i : l) i = where[i];
+CommPlan Exchange<D>::plan_halo(const std::array<const double*, D>& x, const double* width, std::size_t n) {
+  CommPlan plan;
+  plan.ranks = nbrs_;
+  plan.exports = halo_exports(x, width, n);
+  number_imports(plan, static_cast<std::uint32_t>(n), 200, phase_halo);
+  halo_count_ = plan.import_count();
+  return plan;
 }
 
 template <int D>
-void Exchange<D>::begin_refresh(Solver<D>& s, int group) {
-  if (pending_group_ >= 0) throw std::logic_error("halo refresh started while another is in flight");
-  CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[refresh_phase(group)]};
-  const int gs = Solver<D>::group_size(group);
-  const std::size_t nn = plan_nbrs_.size();
-  refresh_out_.resize(nn);
-  refresh_in_.resize(nn);
-  refresh_req_.assign(2 * nn, MPI_REQUEST_NULL);
-  const int tag = 300 + group;
-  for (std::size_t k = 0; k < nn; ++k) {
-    refresh_in_[k].resize(recv_[k].size() * static_cast<std::size_t>(gs));
-    MPI_Irecv(refresh_in_[k].data(), static_cast<int>(refresh_in_[k].size()), MPI_DOUBLE, plan_nbrs_[k], tag, comm_,
-              &refresh_req_[k]);
-  }
-  for (std::size_t k = 0; k < nn; ++k) {
-    auto& out = refresh_out_[k];
-    out.resize(send_[k].size() * static_cast<std::size_t>(gs));
-    for (std::size_t p = 0; p < send_[k].size(); ++p) s.pack(group, send_[k][p], &out[p * gs]);
-    MPI_Isend(out.data(), static_cast<int>(out.size()), MPI_DOUBLE, plan_nbrs_[k], tag, comm_, &refresh_req_[nn + k]);
-  }
-  pending_group_ = group;
+void Exchange<D>::begin_gather(const CommPlan& plan, const FieldSet& f, int group) {
+  if (pending_.phase >= 0) throw std::logic_error("halo refresh started while another is in flight");
+  post(plan, f, 300 + group, gather_phase(group), pending_);
 }
 
 template <int D>
-void Exchange<D>::end_refresh(Solver<D>& s) {
-  if (pending_group_ < 0) return;
-  CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[refresh_phase(pending_group_)]};
-  const std::size_t nn = plan_nbrs_.size();
-  std::vector<MPI_Status> st(refresh_req_.size());
-  MPI_Waitall(static_cast<int>(refresh_req_.size()), refresh_req_.data(), st.data());
-  const int gs = Solver<D>::group_size(pending_group_);
-  for (std::size_t k = 0; k < nn; ++k) {
-    int got = 0;
-    MPI_Get_count(&st[k], MPI_DOUBLE, &got);
-    if (static_cast<std::size_t>(got) != refresh_in_[k].size())
-      throw std::runtime_error("halo refresh from rank " + std::to_string(plan_nbrs_[k]) + " has the wrong size");
-    for (std::size_t p = 0; p < recv_[k].size(); ++p) s.unpack(pending_group_, recv_[k][p], &refresh_in_[k][p * gs]);
-  }
-  pending_group_ = -1;
+void Exchange<D>::end_gather(const CommPlan& plan, FieldSet& f) {
+  if (pending_.phase < 0) return;
+  complete(plan, f, pending_);
 }
 
 template <int D>

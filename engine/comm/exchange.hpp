@@ -1,5 +1,6 @@
-// The MPI communication layer: migration plan, halo plan and their refreshes, and the
-// reductions the run needs. Only ranks whose subdomains are adjacent exchange messages.
+// The MPI communication layer: it builds migration and halo plans from the decomposition and
+// moves the solver's fields with them (physics/comm_plan.hpp), and makes the reductions the run
+// needs. Only ranks whose subdomains are adjacent exchange messages.
 #pragma once
 
 #include <array>
@@ -10,6 +11,7 @@
 #include <mpi.h>
 
 #include "comm/decomposition.hpp"
+#include "physics/comm_plan.hpp"
 #include "physics/solver.hpp"
 
 namespace sph::comm {
@@ -20,10 +22,17 @@ class Exchange final : public Communicator<D> {
   // cell: the lattice cell size (used only by the thin-halo fault injection).
   Exchange(MPI_Comm comm, Decomposition<D> decomposition, double halo_width, double cell);
 
-  void redistribute(Solver<D>& s) override;
-  void reordered(const std::vector<std::uint32_t>& order) override;
-  void begin_refresh(Solver<D>& s, int group) override;
-  void end_refresh(Solver<D>& s) override;
+  // The plans (see Communicator in physics/comm_plan.hpp).
+  MigrationPlan plan_migration(const std::array<const double*, D>& x, const std::uint8_t* owned,
+                               const std::uint64_t* key, std::size_t n) override;
+  void migrate(const MigrationPlan& plan, FieldSet& f) override;
+  CommPlan plan_halo(const std::array<const double*, D>& x, const double* width, std::size_t n) override;
+  void begin_gather(const CommPlan& plan, const FieldSet& f, int group) override;
+  void end_gather(const CommPlan& plan, FieldSet& f) override;
+  // The export ids of a halo plan: per neighbour (neighbours()), the elements p of the n owned
+  // ones within width[p] of its subdomain, in storage order (what plan_halo builds its plan from).
+  std::vector<std::vector<std::uint32_t>> halo_exports(const std::array<const double*, D>& x, const double* width,
+                                                       std::size_t n) const;
   void max(double* v, int n) override;
   void sum(std::vector<ExactSum>& v) override;
 
@@ -59,12 +68,25 @@ class Exchange final : public Communicator<D> {
   const std::array<double, n_phases>& phase_seconds() const { return phase_seconds_; }
 
  private:
-  // Sends buf[k] to nbrs_[k] and returns what each neighbour sent (any sizes); its time counts
-  // towards `phase`.
-  std::vector<std::vector<double>> exchange(const std::vector<std::vector<double>>& buf, int tag, int phase);
-  static int refresh_phase(int group) {
-    return group == Solver<D>::group_state ? phase_state : phase_gradient;
+  // A plan from its export ids: the import counts are exchanged with plan.ranks (one round of
+  // messages), and the import slots numbered from first_slot on, neighbour by neighbour.
+  void number_imports(CommPlan& plan, std::uint32_t first_slot, int tag, int phase);
+  static int gather_phase(int group) {
+    return group == Solver<D>::group_state      ? phase_state
+           : group == Solver<D>::group_gradient ? phase_gradient
+                                                : phase_halo;
   }
+  // A transfer in flight: its buffers and requests (receives first, then sends).
+  struct Transfer {
+    int phase = -1;  // -1: none in flight
+    std::size_t bytes = 0;
+    std::vector<std::vector<std::byte>> out, in;
+    std::vector<MPI_Request> req;
+  };
+  // Packs and posts the messages of a plan (exact sizes: no probe); complete() waits for them,
+  // checks the sizes and unpacks at the import slots.
+  void post(const CommPlan& plan, const FieldSet& f, int tag, int phase, Transfer& t);
+  void complete(const CommPlan& plan, FieldSet& f, Transfer& t);
 
   MPI_Comm comm_;
   int rank_ = 0;
@@ -73,19 +95,8 @@ class Exchange final : public Communicator<D> {
   double thin_ = 0;   // SPH_TEST_FAULT=thin_halo: every halo this much too thin
   double narrow_ = 0;  // SPH_TEST_FAULT=narrow_wall_halo: no halo wider than this (the Verlet radius)
   std::vector<int> nbrs_;
-  // Refresh plan, in the solver's current storage order: send_[k] lists the local fluid copied to
-  // nbrs_[k]; recv_[k] lists where the fluid copies from nbrs_[k] live, in the order they were
-  // sent. Ghost copies are in the halo but never refreshed.
-  std::vector<std::vector<std::uint32_t>> send_, recv_;
-  // The neighbours send_/recv_ were made for (nbrs_ at the last redistribute): the boundaries may
-  // move in between (set_decomposition), and the refreshes keep to the plan until the next one.
-  std::vector<int> plan_nbrs_;
   std::size_t halo_count_ = 0;
-  // The refresh in flight: its group, buffers and requests. Its sizes are known from the halo
-  // plan, so a refresh is one round of messages.
-  int pending_group_ = -1;
-  std::vector<std::vector<double>> refresh_out_, refresh_in_;
-  std::vector<MPI_Request> refresh_req_;
+  Transfer pending_;  // the gather in flight (begin_gather .. end_gather)
   double comm_seconds_ = 0, comm_cpu_seconds_ = 0;
   std::array<double, n_phases> phase_seconds_{};
   bool initial_ = true;

@@ -36,11 +36,11 @@ double Solver<D>::step() {
       ++list_age_;
       refresh(group_state);  // the halo copies at t^n (their owners moved them last step)
     } else {
-      if (comm_) comm_->redistribute(*this);
+      if (comm_) redistribute();
       sort_particles();
     }
   } else {
-    if (comm_) comm_->redistribute(*this);
+    if (comm_) redistribute();
     sort_particles();
     if (p_.dt_fixed) dt = *p_.dt_fixed;
     else if (global_dt_inputs_) dt = dt_from(*global_dt_inputs_);  // reduced by the caller

@@ -1,5 +1,6 @@
 // The particle store: the canonical storage order (sorted by cell and key, with the per-step
-// index lists and work arrays sized to it) and the halo and migration records of the comm layer.
+// index lists and work arrays sized to it), its field groups, and the migration and halo
+// plans of the comm layer that move them (redistribute, the refreshes).
 #include "physics/solver.hpp"
 
 #include <algorithm>
@@ -61,7 +62,7 @@ void Solver<D>::sort_particles() {
   std::vector<std::uint8_t> sl;
   permute(lost_flag_, ord, sl);
   permute(owned_, ord, sl);
-  if (comm_) comm_->reordered(ord);
+  if (comm_) refresh_plan_.permute(ord);  // the plan follows its particles
 
   const auto outside = static_cast<std::uint32_t>(cells_.lattice.cell_count());
   fluid_idx_.clear();
@@ -124,94 +125,67 @@ void Solver<D>::sort_particles() {
 }
 
 template <int D>
-void Solver<D>::pack(int group, std::size_t i, double* out) const {
-  int k = 0;
+FieldSet Solver<D>::fields(int group) {
+  FieldSet f;
   switch (group) {
     case group_state:
-      for (int a = 0; a < D; ++a) out[k++] = x_[a][i];
-      for (int a = 0; a < D; ++a) out[k++] = u_[a][i];
-      out[k++] = rho_[i];
-      out[k++] = pres_[i];
-      out[k++] = mass_[i];
+      f.add(x_).add(u_).add(rho_).add(pres_).add(mass_);
       break;
     case group_gradient:
-      for (int a = 0; a < D; ++a) out[k++] = grad_[a][i];
-      out[k++] = lambda_[i];
+      f.add(grad_).add(lambda_);
       break;
-    default: {
-      pack(group_state, i, out);
-      k = group_size(group_state);
-      std::memcpy(&out[k++], &key_[i], sizeof(double));
-      out[k++] = ghost_ref_[i];
-      out[k++] = lost_flag_[i];
-    }
+    default:
+      f.add(x_).add(u_).add(rho_).add(pres_).add(mass_).add(key_).add(ghost_ref_).add(lost_flag_);
   }
+  return f;
 }
 
 template <int D>
-void Solver<D>::unpack(int group, std::size_t i, const double* in) {
-  int k = 0;
-  switch (group) {
-    case group_state:
-      for (int a = 0; a < D; ++a) x_[a][i] = in[k++];
-      for (int a = 0; a < D; ++a) u_[a][i] = in[k++];
-      rho_[i] = in[k++];
-      pres_[i] = in[k++];
-      mass_[i] = in[k++];
-      break;
-    case group_gradient:
-      for (int a = 0; a < D; ++a) grad_[a][i] = in[k++];
-      lambda_[i] = in[k++];
-      break;
-    default: {
-      unpack(group_state, i, in);
-      k = group_size(group_state);
-      std::memcpy(&key_[i], &in[k++], sizeof(double));
-      ghost_ref_[i] = static_cast<std::int32_t>(in[k++]);
-      lost_flag_[i] = static_cast<std::uint8_t>(in[k++]);
-    }
-  }
-}
-
-template <int D>
-void Solver<D>::rebuild(const std::vector<std::uint32_t>& keep, const std::vector<double>& arrivals,
-                        const std::vector<double>& halo) {
-  constexpr int rs = group_size(group_record);
-  const std::size_t n_arr = arrivals.size() / rs, n_halo = halo.size() / rs;
-  const std::size_t n = keep.size() + n_arr + n_halo;
-  // Gather the kept particles' records first, then lay out the new storage.
-  std::vector<double> kept(keep.size() * rs);
-  for (std::size_t k = 0; k < keep.size(); ++k) pack(group_record, keep[k], &kept[k * rs]);
-  for (int a = 0; a < D; ++a) {
-    x_[a].resize(n);
-    u_[a].resize(n);
-  }
-  rho_.resize(n);
-  pres_.resize(n);
-  mass_.resize(n);
-  key_.resize(n);
-  ghost_ref_.resize(n);
-  lost_flag_.resize(n);
-  owned_.assign(n, 1);
-  for (std::size_t k = 0; k < keep.size(); ++k) unpack(group_record, k, &kept[k * rs]);
-  for (std::size_t k = 0; k < n_arr; ++k) unpack(group_record, keep.size() + k, &arrivals[k * rs]);
-  for (std::size_t k = 0; k < n_halo; ++k) {
-    const std::size_t i = keep.size() + n_arr + k;
-    unpack(group_record, i, &halo[k * rs]);
-    owned_[i] = 0;
-  }
+void Solver<D>::redistribute() {
+  // Migration: the comm layer plans it from the positions (its decomposition decides), and the
+  // records move with the plan. The storage then holds the owned particles, kept ones first.
+  std::array<const double*, D> pos;
+  for (int a = 0; a < D; ++a) pos[a] = x_[a].data();
+  FieldSet record = fields(group_record);
+  const MigrationPlan migration = comm_->plan_migration(pos, owned_.data(), key_.data(), key_.size());
+  comm_->migrate(migration, record);
+  // Halo: every owned particle within its own halo width (halo_width_of) of an adjacent
+  // subdomain is copied there; the copies follow the owned particles.
+  const std::size_t n_owned = key_.size();
+  std::vector<double> width(n_owned);
+  for (std::size_t i = 0; i < n_owned; ++i) width[i] = halo_width_of(i);
+  for (int a = 0; a < D; ++a) pos[a] = x_[a].data();
+  const CommPlan halo = comm_->plan_halo(pos, width.data(), n_owned);
+  record.resize(n_owned + halo.import_count());
+  comm_->gather(halo, record, group_record);
+  owned_.assign(key_.size(), 0);
+  std::fill_n(owned_.begin(), n_owned, std::uint8_t{1});
+  // Refreshes move fluid only: every rank interpolates its halo ghosts itself.
+  refresh_plan_ = halo.subset([&](std::uint32_t i) { return ghost_ref_[i] < 0; });
   // The work arrays (gradients, λ) are sized by the sort that always follows.
 }
 
+template <int D>
+void Solver<D>::begin_refresh(int group) {
+  if (!comm_) return;
+  refresh_fields_ = fields(group);
+  comm_->begin_gather(refresh_plan_, refresh_fields_, group);
+}
+
+template <int D>
+void Solver<D>::end_refresh() {
+  if (comm_) comm_->end_gather(refresh_plan_, refresh_fields_);
+}
+
 template void Solver<2>::sort_particles();
-template void Solver<2>::pack(int, std::size_t, double*) const;
-template void Solver<2>::unpack(int, std::size_t, const double*);
-template void Solver<2>::rebuild(const std::vector<std::uint32_t>&, const std::vector<double>&,
-                                 const std::vector<double>&);
+template FieldSet Solver<2>::fields(int);
+template void Solver<2>::redistribute();
+template void Solver<2>::begin_refresh(int);
+template void Solver<2>::end_refresh();
 template void Solver<3>::sort_particles();
-template void Solver<3>::pack(int, std::size_t, double*) const;
-template void Solver<3>::unpack(int, std::size_t, const double*);
-template void Solver<3>::rebuild(const std::vector<std::uint32_t>&, const std::vector<double>&,
-                                 const std::vector<double>&);
+template FieldSet Solver<3>::fields(int);
+template void Solver<3>::redistribute();
+template void Solver<3>::begin_refresh(int);
+template void Solver<3>::end_refresh();
 
 }  // namespace sph

@@ -278,7 +278,7 @@ void Solver<D>::attach(Communicator<D>* comm) {
 template <int D>
 void Solver<D>::reshuffle() {
   if (!comm_) return;
-  comm_->redistribute(*this);
+  redistribute();
   sort_particles();
   ghost_pass();
 }

@@ -13,6 +13,7 @@
 #include "core/exact_sum.hpp"
 #include "core/kernel.hpp"
 #include "io/case.hpp"
+#include "physics/comm_plan.hpp"
 #include "physics/rigid_body.hpp"
 #include "physics/solids.hpp"
 
@@ -52,51 +53,12 @@ struct Instability {
 };
 
 template <int D>
-class Solver;
-
-// What the solver needs from the communication layer (implemented with MPI in comm/; the
-// single-rank run has none). The solver calls these at fixed points of the step; it never sees
-// ranks or messages.
-template <int D>
-class Communicator {
- public:
-  virtual ~Communicator() = default;
-  // Migrate owned particles to the subdomains that now hold them and rebuild the halo copies.
-  virtual void redistribute(Solver<D>& s) = 0;
-  // The solver sorted its storage: order[k] is the old index of the particle now at k.
-  virtual void reordered(const std::vector<std::uint32_t>& order) = 0;
-  // Refresh the halo copies of one group of fields from their owners, in two halves so that a
-  // caller can overlap the transfer with work that reads no halo data: begin_refresh packs and
-  // posts the messages, end_refresh waits for them and unpacks. refresh() does both.
-  virtual void begin_refresh(Solver<D>& s, int group) = 0;
-  virtual void end_refresh(Solver<D>& s) = 0;
-  void refresh(Solver<D>& s, int group) {
-    begin_refresh(s, group);
-    end_refresh(s);
-  }
-  // Global maxima of n values, in place (for dt: the speed and the acceleration).
-  virtual void max(double* v, int n) = 0;
-  // Global sums of exact sums, in place (the fluid's force and torque on the free bodies).
-  virtual void sum(std::vector<ExactSum>& v) = 0;
-};
-
-template <int D>
 class Solver {
  public:
-  // Field groups the halo refresh moves (see pack/unpack).
+  // Field groups the plans move (see fields()): the state a stage changes, the density gradient,
+  // and the whole record of a particle (migration and new halo copies).
   // No ghost group: every rank interpolates its halo ghosts itself (see select_active_ghosts).
   enum Group : int { group_state = 0, group_gradient = 1, group_record = 2 };
-  static constexpr int group_size(int g) {
-    return g == group_state ? 2 * D + 3 : g == group_gradient ? D + 1 : 2 * D + 6;
-  }
-  // Whether a record (group_record) is a ghost's.
-  static bool record_is_ghost(const double* record) { return record[group_size(group_state) + 1] >= 0; }
-  void pack(int group, std::size_t i, double* out) const;
-  void unpack(int group, std::size_t i, const double* in);
-  // Replace the storage by: the owned particles listed in `keep` (old indices), then the owned
-  // particles in `arrivals`, then the halo copies in `halo` (records of group_record).
-  void rebuild(const std::vector<std::uint32_t>& keep, const std::vector<double>& arrivals,
-               const std::vector<double>& halo);
   bool owned(std::size_t i) const { return owned_[i] != 0; }
   // Attach the communication layer: keeps the owned particles, builds halos, and recomputes the
   // ghost values of the initial state.
@@ -106,9 +68,9 @@ class Solver {
   // The widest halo the comm layer must provide: for fluid near a wall, what the nodes of the
   // ghosts (owned and halo copies) need for their interpolation (see halo_width_of).
   double halo_width() const;
-  // The halo width one particle needs, from its record (group_record): the Verlet radius, or
+  // The halo width particle i (sorted or freshly migrated storage) needs: the Verlet radius, or
   // halo_width() for fluid near a wall (whose neighbours' ghost nodes may need it).
-  double halo_width_of(const double* record) const;
+  double halo_width_of(std::size_t i) const;
   // The case's global lattice (its interior is the domain the decomposition divides).
   double lattice_lo(int a) const { return global_.origin[a] + global_.cell; }
   double lattice_hi(int a) const { return global_.origin[a] + (global_.dims[a] - 1) * global_.cell; }
@@ -248,8 +210,18 @@ class Solver {
 
  private:
   void sort_particles();
+  // Migrate with the comm layer's plan, then rebuild the halo copies with a new halo plan; the
+  // fluid part of that plan is kept for the refreshes (refresh_plan_).
+  void redistribute();
+  // The columns of one field group (Group), for the plans to move.
+  FieldSet fields(int group);
+  // Refresh the halo copies of one field group from their owners: begin_refresh packs and posts
+  // the messages, end_refresh waits and unpacks (work that reads no halo data may go between).
+  void begin_refresh(int group);
+  void end_refresh();
   void refresh(int group) {
-    if (comm_) comm_->refresh(*this, group);
+    begin_refresh(group);
+    end_refresh();
   }
   template <bool Delta, bool Shift>
   void force_pass();  // gather form (no solids)
@@ -284,7 +256,7 @@ class Solver {
   [[gnu::noinline]] void stop_bodies_at_walls();
   void build_solid_ghosts(int layers);
   bool covers_fluid(const double* block_min, const long* i) const;  // fluid lattice point i of a block
-  bool near_solid(const double* record) const;  // fluid that serves solid ghosts' nodes (halo)
+  bool near_solid(const double* pos) const;  // fluid at pos serves solid ghosts' nodes (halo)
   void select_active_ghosts();
   double verlet_radius() const { return kernel_.support + skin_; }  // support + skin: lists, cells
   double dt_from(const std::array<double, 2>& maxima) const;
@@ -308,6 +280,10 @@ class Solver {
   std::vector<std::uint8_t> lost_flag_;
   std::vector<std::uint8_t> owned_;  // 0 for halo copies
   Communicator<D>* comm_ = nullptr;
+  // The halo plan's fluid (halo ghosts are interpolated here, never refreshed), in storage order:
+  // sort_particles permutes it with the particles.
+  CommPlan refresh_plan_;
+  FieldSet refresh_fields_;  // the fields of the refresh in flight
   int wall_layers_ = 0;
 
   // per-stage work arrays (sorted storage)

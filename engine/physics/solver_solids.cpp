@@ -17,8 +17,8 @@
 namespace sph {
 
 namespace {
-constexpr double surface_lambda = 0.75;  // as in solver.cpp (Marrone et al. 2010)
-constexpr double visc_eps = 0.01;        // as in solver.cpp
+constexpr double surface_lambda = 0.75;  // as in solver_internal.hpp (Marrone et al. 2010)
+constexpr double visc_eps = 0.01;        // as in solver_internal.hpp
 }  // namespace
 
 // solver.cpp's force_pass with the fluid's force on each solid summed pair by pair.

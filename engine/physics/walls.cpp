@@ -214,19 +214,21 @@ double Solver<D>::halo_width() const {
 }
 
 template <int D>
-double Solver<D>::halo_width_of(const double* rec) const {
+double Solver<D>::halo_width_of(std::size_t i) const {
   // Every particle a neighbour's fluid can pair with lies within the Verlet radius of its box.
   // The wider halo serves only the MLS of the neighbour's ghosts (its own and its halo copies),
   // whose nodes lie within (layers - 1/2) dx of a wall: only fluid within that plus the Verlet
   // radius of a wall needs it.
   const double rv = verlet_radius();
-  if (record_is_ghost(rec)) return rv;
+  if (ghost_ref_[i] >= 0) return rv;
+  double pos[D];
+  for (int a = 0; a < D; ++a) pos[a] = x_[a][i];
   const double reach = (wall_layers_ - 0.5) * p_.dx + rv;
   for (int a = 0; a < D; ++a) {
-    if (rec[a] - tank_.min[a] < reach) return halo_width();
-    if (tank_.max[a] - rec[a] < reach && !(open_top_ && a == vertical_axis)) return halo_width();
+    if (pos[a] - tank_.min[a] < reach) return halo_width();
+    if (tank_.max[a] - pos[a] < reach && !(open_top_ && a == vertical_axis)) return halo_width();
   }
-  if (!solids_.empty() && near_solid(rec)) return halo_width();
+  if (!solids_.empty() && near_solid(pos)) return halo_width();
   return rv;
 }
 
@@ -235,12 +237,12 @@ template void Solver<2>::ghost_pass();
 template void Solver<2>::ghost_pass_tank();
 template void Solver<2>::keep_inside_walls();
 template double Solver<2>::halo_width() const;
-template double Solver<2>::halo_width_of(const double*) const;
+template double Solver<2>::halo_width_of(std::size_t) const;
 template void Solver<3>::select_active_ghosts();
 template void Solver<3>::ghost_pass();
 template void Solver<3>::ghost_pass_tank();
 template void Solver<3>::keep_inside_walls();
 template double Solver<3>::halo_width() const;
-template double Solver<3>::halo_width_of(const double*) const;
+template double Solver<3>::halo_width_of(std::size_t) const;
 
 }  // namespace sph
