@@ -182,6 +182,7 @@ class Solver {
   const std::array<std::vector<double>, D>& shifting_gradient() const { return shift_; }
   // Test hook: overwrite densities of the current (sorted) state, then run a pass.
   std::vector<double>& mutable_rho() { return rho_; }
+  std::array<std::vector<double>, D>& mutable_u() { return u_; }  // likewise the velocities
   void update_pressure();
   // Interpolate the ghost values from the fluid (Marrone 2011 nodes; linear MLS, Shepard fallback).
   void ghost_pass();

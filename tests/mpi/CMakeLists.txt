@@ -215,6 +215,15 @@ foreach(np 2 3)
   set_tests_properties(mpi_unit_snapshot_np${np} PROPERTIES LABELS mpi TIMEOUT 120)
 endforeach()
 
+# The comm layer's halo and migration plans against a brute-force scan of the whole particle set
+# (tests/unit/test_comm_plans.cpp): every particle within the halo width of a rank's box arrives
+# there exactly once, refreshes follow a reordered storage, migration owns each particle once.
+foreach(np 1 2 3 4)
+  add_test(NAME mpi_unit_comm_plans_np${np}
+           COMMAND ${SPH_MPIRUN} -np ${np} $<TARGET_FILE:sph-unit-tests> --gtest_filter=CommPlans.*)
+  set_tests_properties(mpi_unit_comm_plans_np${np} PROPERTIES LABELS mpi TIMEOUT 120)
+endforeach()
+
 # Free bodies (issue 14) across a restart: their state (position, velocity, rotation, last rates) is
 # in the checkpoint; checkpoint on 2 ranks, killed after step 200 (t = 0.027 s; the last checkpoint
 # at t = 0.02 s), restart on 3: bitwise the uninterrupted 1-rank run.
