@@ -103,6 +103,69 @@ TEST(ServiceConfig, ConfigFileMirrorsFlagsAndFlagsWin) {
   EXPECT_NE(bad.message.find("lissen"), std::string::npos);
 }
 
+// The words of the command line and the messages for each mistake, exactly (the parser is CLI11
+// since issue 20; these were the hand-written parser's answers and stay the contract).
+TEST(ServiceConfig, CommandLineWordsAndMessages) {
+  const std::string usage = sph::service::usage();
+  auto refused = [&](std::vector<std::string> args, const std::string& why) {
+    auto r = parse(args);
+    EXPECT_FALSE(r.config) << why;
+    EXPECT_EQ(r.exit_code, 2) << why;
+    EXPECT_EQ(r.message, "sph-service: " + why + "\n" + usage) << why;
+  };
+  refused({"--bogus", "1"}, "unknown option --bogus");
+  refused({"--bogus=1"}, "unknown option --bogus");
+  refused({"--help=1"}, "unknown option --help");
+  refused({"--data"}, "--data needs a value");
+  refused({"--max-ranks", "2", "--bogus"}, "--bogus needs a value");
+  refused({"stray"}, "unexpected argument 'stray'");
+  refused({"-x"}, "unexpected argument '-x'");
+  refused({"stray", "--data"}, "unexpected argument 'stray'");  // the first mistake is named
+  refused({"--bogus", "x", "stray"}, "unknown option --bogus");
+  refused({"stray", "--help"}, "unexpected argument 'stray'");
+  refused({"--listen", "nowhere"}, "--listen: expected HOST:PORT with PORT in [0, 65535], got 'nowhere'");
+  refused({"--max-memory", "-1"}, "--max-memory: expected a number of bytes >= 1048576, got '-1'");
+  refused({"--kill-grace", "soon"}, "--kill-grace: expected seconds in [0.000000, 3600.000000], got 'soon'");
+  refused({"--launcher", "pbs"}, "--launcher: expected mpirun or slurm, got 'pbs'");
+  // Every occurrence of a flag is checked, in order; the last one given wins.
+  refused({"--max-ranks", "0", "--max-ranks", "5"}, "--max-ranks: expected an integer in [1, 100000], got '0'");
+  EXPECT_EQ(parse({"--max-ranks", "5", "--max-ranks=7"}).config->max_ranks, 7);
+  // A value is the next word whatever it looks like, and --NAME= gives the empty value.
+  auto v = parse({"--data", "--help", "--token-file", "-t", "--slurm-partition=", "--slurm-account", ""});
+  ASSERT_TRUE(v.config) << v.message;
+  EXPECT_EQ(v.config->data_dir, "--help");
+  EXPECT_EQ(v.config->token_file, "-t");
+  EXPECT_EQ(v.config->slurm.partition, "");
+  EXPECT_EQ(v.config->slurm.account, "");
+  EXPECT_EQ(parse({"--data="}).config->data_dir, "");
+  EXPECT_EQ(parse({"--listen=[::1]:81"}).config->port, 81);
+  // --help and --version answer at once, before any later word is looked at.
+  for (const char* h : {"--help", "-h"}) {
+    auto r = parse({h, "stray", "--bogus"});
+    EXPECT_FALSE(r.config);
+    EXPECT_EQ(r.exit_code, 0);
+    EXPECT_EQ(r.message, usage);
+  }
+  auto ver = parse({"--max-ranks", "3", "--version", "--bogus"});
+  EXPECT_FALSE(ver.config);
+  EXPECT_EQ(ver.exit_code, 0);
+  EXPECT_EQ(ver.message.rfind("sph-service ", 0), 0u) << ver.message;
+  // The config file is read before the flags (they win), whatever the order given; its own
+  // mistakes come first, and the last --config given is the one read.
+  TempDir dir;
+  const auto good = dir.path / "good.json", bad = dir.path / "bad.json";
+  std::ofstream(good) << R"({"max_ranks": 3, "data": "/tmp/from-file"})";
+  std::ofstream(bad) << R"({"max_rank": 3})";
+  refused({"--max-ranks", "0", "--config", bad.string()},
+          "--config: unknown key 'max_rank' in " + bad.string());
+  auto last = parse({"--config", bad.string(), "--max-ranks", "4", "--config=" + good.string()});
+  ASSERT_TRUE(last.config) << last.message;
+  EXPECT_EQ(last.config->max_ranks, 4);
+  EXPECT_EQ(last.config->data_dir, "/tmp/from-file");
+  refused({"--config", (dir.path / "none.json").string()},
+          "--config: cannot read " + (dir.path / "none.json").string());
+}
+
 TEST(ServiceConfig, FastAndCheckedTelemetryParsersAgree) {
   // Lines the fast reader takes and lines it hands to the checked parser must give the same
   // samples: extra keys, escaped strings, exponents, any rank order, missing optional fields.

@@ -1,6 +1,7 @@
 // End to end with the real sph-engine under real mpirun: a tiny case submitted over HTTP runs
 // to completion; the heat map has one column per rank and the per-rank totals from the
-// ingested telemetry match the engine's summary.json. Skipped while the engine cannot run.
+// ingested telemetry match the engine's summary.json. Reported as skipped (ctest: "Skipped",
+// never "Passed") when the engine cannot run the tiny case under mpirun by itself.
 #include <sys/wait.h>
 
 #include <cmath>
@@ -56,14 +57,14 @@ bool engine_works(const std::string& engine, int ranks, std::string& why) {
 
 TEST(ServiceE2E, RealEngine) {
   const std::string engine = SPH_TEST_ENGINE;
-  // Two ranks when the engine runs on two (the MPI issue), else one; skipped when neither.
-  int R = std::getenv("SPH_SERVICE_E2E_RANKS") ? std::atoi(std::getenv("SPH_SERVICE_E2E_RANKS")) : 2;
+  // Two ranks (SPH_SERVICE_E2E_RANKS to change it). When the engine cannot run the tiny case by
+  // itself under mpirun (no mpirun, a machine that cannot start the ranks), the test is reported
+  // as skipped, with the engine's stderr, and never passes on fewer ranks or fewer checks.
+  const int R = std::getenv("SPH_SERVICE_E2E_RANKS") ? std::atoi(std::getenv("SPH_SERVICE_E2E_RANKS")) : 2;
+  ASSERT_GE(R, 1) << "SPH_SERVICE_E2E_RANKS";
   std::string why;
-  if (!engine_works(engine, R, why)) {
-    std::cout << "note: sph-engine does not run a tiny case on " << R << " ranks yet:\n" << why << "\n";
-    R = 1;
-    if (!engine_works(engine, R, why)) GTEST_SKIP() << "sph-engine is not usable yet: " << why;
-  }
+  if (!engine_works(engine, R, why))
+    GTEST_SKIP() << "sph-engine does not run a tiny case on " << R << " ranks under mpirun: " << why;
   TestService svc(Options{.engine = engine, .max_ranks = std::max(R, 2), .kill_grace_s = 5});
   auto c = svc.client();
   const auto id = submit(*c, real_tiny_case(), R);
@@ -82,29 +83,25 @@ TEST(ServiceE2E, RealEngine) {
   EXPECT_TRUE(names.count("summary.json"));
   EXPECT_TRUE(names.count("case.json"));
 
-  // The telemetry parts of the contract (issue 4): checked once the engine writes them.
-  if (!fs::exists(svc.data_dir() / "cases" / std::to_string(id) / "telemetry.ndjson")) {
-    std::cout << "note: this engine writes no telemetry.ndjson yet; heat-map checks skipped\n";
-    return;
-  }
+  // The telemetry parts of the contract (issue 4).
+  ASSERT_TRUE(fs::exists(svc.data_dir() / "cases" / std::to_string(id) / "telemetry.ndjson"));
   EXPECT_GT(done["steps"].get<int>(), 0);
   auto hm = body_json(c->Get((base + "/heatmap?bins=20").c_str()));
   EXPECT_EQ(hm["ranks"], R);
   for (const auto& row : hm["values"]) EXPECT_EQ(row.size(), static_cast<std::size_t>(R));
   auto sum = body_json(c->Get((base + "/summary").c_str()));
   EXPECT_EQ(sum["telemetry"]["steps"].get<std::int64_t>() > 0, true);
-  if (summary.contains("per_rank")) {
-    ASSERT_EQ(summary["per_rank"].size(), static_cast<std::size_t>(R));
-    for (int r = 0; r < R; ++r) {
-      const auto& mine = sum["telemetry"]["per_rank"][static_cast<std::size_t>(r)];
-      const auto& theirs = summary["per_rank"][static_cast<std::size_t>(r)];
-      const double want = theirs["sph_time"].get<double>();
-      EXPECT_NEAR(mine["sph_time"].get<double>(), want, 1e-6 + 1e-6 * std::abs(want));
-    }
+  ASSERT_TRUE(summary.contains("per_rank")) << summary.dump(2);
+  ASSERT_EQ(summary["per_rank"].size(), static_cast<std::size_t>(R));
+  ASSERT_EQ(sum["telemetry"]["per_rank"].size(), static_cast<std::size_t>(R)) << sum.dump(2);
+  for (int r = 0; r < R; ++r) {
+    const auto& mine = sum["telemetry"]["per_rank"][static_cast<std::size_t>(r)];
+    const auto& theirs = summary["per_rank"][static_cast<std::size_t>(r)];
+    const double want = theirs["sph_time"].get<double>();
+    EXPECT_NEAR(mine["sph_time"].get<double>(), want, 1e-6 + 1e-6 * std::abs(want));
   }
   std::cout << "real engine: " << R << " ranks, " << done["steps"] << " steps ingested, heat map "
-            << hm["bins"] << " bins x " << hm["ranks"] << " ranks"
-            << (summary.contains("per_rank") ? ", per-rank sph_time matches summary.json" : "") << "\n";
+            << hm["bins"] << " bins x " << hm["ranks"] << " ranks, per-rank sph_time matches summary.json\n";
 }
 
 }  // namespace
