@@ -1,5 +1,6 @@
-# sph::case  - case parsing, validation, overrides (JSON only; also linked by the service)
-add_library(sph_case io/case.cpp io/resources.cpp)
+# sph::case  - case parsing, validation, overrides (JSON only; also linked by the service), and the
+#              small pieces both programs share: the durable file write, exact numbers as text
+add_library(sph_case io/case.cpp io/resources.cpp io/files.cpp io/text.cpp)
 add_library(sph::case ALIAS sph_case)
 target_include_directories(sph_case PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(sph_case PUBLIC nlohmann_json::nlohmann_json PRIVATE sph_warnings)

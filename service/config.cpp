@@ -10,6 +10,7 @@
 #include <thread>
 #include <vector>
 
+#include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
 #include "io/case.hpp"
@@ -244,13 +245,47 @@ std::string usage() {
 )";
 }
 
+// CLI11 splits the words (`--NAME VALUE`, `--NAME=VALUE`); what it leaves over and the checks
+// after it are the service's own, with the messages they always had. Every flag takes exactly one
+// value, the next word whatever it looks like (`--data --help` names a folder "--help"); every
+// occurrence is checked, in order, and the last one wins. The first mistake on the command line
+// is named: a word that is not a flag, an unknown flag, a flag without a value (the last word);
+// --help and --version answer when they come before any mistake.
 CommandLine parse_command_line(int argc, const char* const* argv) {
   CommandLine out;
-  std::vector<std::pair<std::string, std::string>> flags;
-  std::optional<std::string> config_file;
+  CLI::App app{"sph-service"};
+  app.set_help_flag();  // --help and --version are answered below, with usage()
+  app.allow_extras();   // unknown words, in order, in app.remaining()
+  std::map<CLI::Option*, std::string> flag_of;
+  for (const auto& [name, setter] : setters())
+    flag_of[app.add_option("--" + name)->expected(1)->allow_extra_args(false)->multi_option_policy(
+        CLI::MultiOptionPolicy::TakeAll)] = name;
+  CLI::Option* config = app.add_option("--config")->expected(1)->allow_extra_args(false)->multi_option_policy(
+      CLI::MultiOptionPolicy::TakeAll);
+  // CLI11 2.1 reads `--NAME=` as `--NAME` waiting for the next word; the service reads it as the
+  // empty value (`--slurm-partition=` clears the config file's). Such a word goes to CLI11 with a
+  // NUL after the '=', which no argv word can hold, and the NUL comes off every value again.
+  std::vector<std::string> words;  // reversed, as CLI11 takes them
+  for (int i = argc - 1; i > 0; --i) {
+    std::string w = argv[i];
+    if (w.size() > 2 && w.rfind("--", 0) == 0 && w.back() == '=') w.push_back('\0');
+    words.push_back(std::move(w));
+  }
+  const auto unmark = [](std::string w) {
+    if (!w.empty() && w.back() == '\0') w.pop_back();
+    return w;
+  };
   try {
-    for (int i = 1; i < argc; ++i) {
-      std::string a = argv[i];
+    std::string missing_value;  // the flag at the end of the line without its value
+    try {
+      app.parse(words);
+    } catch (const CLI::ParseError&) {  // only "1 required missing": the last word is a flag
+      missing_value = argv[argc - 1];
+      if (const auto eq = missing_value.find('='); eq != std::string::npos) missing_value.resize(eq);
+    }
+    const std::vector<std::string> extras = app.remaining();
+    for (std::size_t k = 0; k < extras.size(); ++k) {
+      const std::string a = unmark(extras[k]);
       if (a == "--help" || a == "-h") {
         out.message = usage();
         return out;
@@ -260,24 +295,22 @@ CommandLine parse_command_line(int argc, const char* const* argv) {
         return out;
       }
       if (a.rfind("--", 0) != 0) throw std::invalid_argument("unexpected argument '" + a + "'");
-      std::string name = a.substr(2), value;
-      if (const auto eq = name.find('='); eq != std::string::npos) {
-        value = name.substr(eq + 1);
-        name = name.substr(0, eq);
-      } else {
-        if (i + 1 >= argc) throw std::invalid_argument("--" + name + " needs a value");
-        value = argv[++i];
-      }
-      if (name == "config") {
-        config_file = value;
-        continue;
-      }
-      if (!setters().count(name)) throw std::invalid_argument("unknown option --" + name);
-      flags.emplace_back(name, value);
+      const auto eq = a.find('=');
+      if (eq == std::string::npos && k + 1 == extras.size() && missing_value.empty() && argc > 1 &&
+          a == argv[argc - 1])
+        throw std::invalid_argument(a + " needs a value");
+      throw std::invalid_argument("unknown option " + a.substr(0, eq));
     }
+    if (!missing_value.empty()) throw std::invalid_argument(missing_value + " needs a value");
     ServiceConfig cfg;
-    if (config_file) apply_config_file(cfg, *config_file);
-    for (auto& [name, value] : flags) setters().at(name)(cfg, value);
+    if (config->count() > 0) apply_config_file(cfg, unmark(config->results().back()));
+    // The flags in the order given (parse_order holds one entry per value given).
+    std::map<CLI::Option*, std::size_t> taken;
+    for (CLI::Option* o : app.parse_order()) {
+      const auto it = flag_of.find(o);
+      if (it == flag_of.end()) continue;  // --config, read above
+      setters().at(it->second)(cfg, unmark(o->results().at(taken[o]++)));
+    }
     out.config = cfg;
   } catch (const std::exception& e) {
     out.message = std::string("sph-service: ") + e.what() + "\n" + usage();

@@ -362,6 +362,7 @@ void RunQueue::scheduler_loop() {
     }
     try {
       schedule_once();
+      ++passes_;
     } catch (const std::exception& e) {
       std::cerr << "sph-service: scheduler: " << e.what() << "\n";
     }

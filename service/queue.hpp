@@ -89,6 +89,9 @@ class RunQueue {
   const RunnerConfig& config() const { return cfg_; }
   int ranks_in_use() const;
   std::size_t running_count() const;
+  // Scheduling passes completed so far (each looks at every queued case once, in FIFO order):
+  // a test waits for one that began after some event instead of sleeping.
+  std::uint64_t scheduling_passes() const { return passes_.load(); }
 
  private:
   struct Run {
@@ -124,6 +127,7 @@ class RunQueue {
   bool started_ = false;
   bool stopping_ = false;
   bool wake_ = false;
+  std::atomic<std::uint64_t> passes_{0};
   std::thread scheduler_;
 };
 

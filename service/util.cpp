@@ -1,5 +1,7 @@
 #include "util.hpp"
 
+#include "io/files.hpp"
+
 #include <fcntl.h>
 #include <sys/random.h>
 #include <sys/stat.h>
@@ -69,28 +71,9 @@ std::string read_file_tail(const std::filesystem::path& file, std::size_t max_by
   return out;
 }
 
-void write_file_atomic(const std::filesystem::path& file, std::string_view content,
-                       unsigned mode) {
-  const auto tmp = file.string() + ".tmp";
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC,
-                        static_cast<mode_t>(mode));
-  if (fd < 0) throw std::system_error(errno, std::generic_category(), "open " + tmp);
-  std::size_t done = 0;
-  while (done < content.size()) {
-    const ssize_t n = ::write(fd, content.data() + done, content.size() - done);
-    if (n < 0) {
-      if (errno == EINTR) continue;
-      const int err = errno;
-      ::close(fd);
-      throw std::system_error(err, std::generic_category(), "write " + tmp);
-    }
-    done += static_cast<std::size_t>(n);
-  }
-  ::fchmod(fd, static_cast<mode_t>(mode));
-  ::fsync(fd);
-  ::close(fd);
-  if (::rename(tmp.c_str(), file.c_str()) != 0)
-    throw std::system_error(errno, std::generic_category(), "rename " + tmp);
+// The engine's durable write (io/files.hpp: also fsyncs the folder), the mode exactly `mode`.
+void write_file_atomic(const std::filesystem::path& file, std::string_view content, unsigned mode) {
+  io::write_file_durable(file, content, mode);
 }
 
 std::string random_hex(std::size_t n_bytes) {

@@ -22,6 +22,7 @@
 #include "balance/balancer.hpp"
 #include "comm/agree.hpp"
 #include "comm/exchange.hpp"
+#include "core/cpu_time.hpp"
 #include "io/checkpoint.hpp"
 #include "io/disk.hpp"
 #include "io/snapshot.hpp"
@@ -43,7 +44,7 @@ std::string snapshot_name(int index) {
   return s.str();
 }
 
-// The checkpoint's durable write (tmp, fsync, rename); a failure is an output error (exit code 4).
+// The durable write (io/files.hpp: tmp, fsync, rename, fsync the folder); a failure is an output error (exit code 4).
 void write_json_atomic(const std::filesystem::path& file, const io::json& j) {
   try {
     io::write_file_durable(file, j.dump(2) + '\n');
@@ -60,20 +61,9 @@ std::string format_duration(double s) {
   return buf;
 }
 
-double thread_cpu_seconds() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
-}
-
 // The CPU time of the rank's SPH work: the main thread's alone on one thread (so an MPI library's
 // own threads do not count), the whole process's with the OpenMP threads.
-double work_cpu_seconds(int threads) {
-  if (threads <= 1) return thread_cpu_seconds();
-  timespec ts{};
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
-}
+double work_cpu_seconds(int threads) { return threads <= 1 ? thread_cpu_seconds() : process_cpu_seconds(); }
 
 // Combine gauge partials of all ranks on rank 0: counts add, maxima take the max, ExactSums add
 // exactly, so the result does not depend on the decomposition.

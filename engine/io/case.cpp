@@ -2,6 +2,7 @@
 // validator and the parser can never disagree about what a key means or what its default is.
 // The contract is written down in schemas/case.schema.json; keep the two in step.
 #include "io/case.hpp"
+#include "io/text.hpp"  // exact_double: numbers in the messages
 
 #include "physics/solid_geometry.hpp"  // pure geometry (header-only): polygon checks
 
@@ -28,12 +29,6 @@ constexpr double kGravity = 9.81;  // m/s^2, default |g|
 // ---------------------------------------------------------------------------------------------
 // Text helpers
 
-// Shortest text that reads back to the same double ("0.1", not "0.10000000000000001").
-std::string format_number(double v) {
-  char buf[32];
-  const auto res = std::to_chars(buf, buf + sizeof buf, v);
-  return std::string(buf, res.ptr);
-}
 
 // A JSON string literal; bytes that are not UTF-8 (a --set VALUE is raw argv) become U+FFFD
 // instead of throwing type_error 316 out of the validator.
@@ -108,9 +103,9 @@ struct Range {
     return (lo_closed ? v >= lo : v > lo) && (hi_closed ? v <= hi : v < hi);
   }
   std::string text() const {
-    if (hi == kInf) return lo == -kInf ? "" : (lo_closed ? ">= " : "> ") + format_number(lo);
-    if (lo == -kInf) return (hi_closed ? "<= " : "< ") + format_number(hi);
-    return std::string("in ") + (lo_closed ? "[" : "(") + format_number(lo) + ", " + format_number(hi) +
+    if (hi == kInf) return lo == -kInf ? "" : (lo_closed ? ">= " : "> ") + exact_double(lo);
+    if (lo == -kInf) return (hi_closed ? "<= " : "< ") + exact_double(hi);
+    return std::string("in ") + (lo_closed ? "[" : "(") + exact_double(lo) + ", " + exact_double(hi) +
            (hi_closed ? "]" : ")");
   }
 };
@@ -176,7 +171,7 @@ class Reader {
     if (!f.value->is_number()) return wrong_type(f, expected);
     const double v = f.value->get<double>();
     if (!std::isfinite(v)) return reject(f.path, "expected a finite number, got " + f.value->dump());
-    if (!range.contains(v)) return reject(f.path, "expected " + expected + ", got " + format_number(v));
+    if (!range.contains(v)) return reject(f.path, "expected " + expected + ", got " + exact_double(v));
     return v;
   }
 
@@ -391,8 +386,8 @@ std::optional<Box> read_tank(Reader& r, ObjectReader& root, const Geometry& g, C
   for (int i = 0; i < *g.dimension; ++i) {
     if ((*max)[i] > (*min)[i]) continue;
     r.fail(child_path(tank.path() + "/max", i), "expected a number > tank min[" + std::to_string(i) + "] = " +
-                                                    format_number((*min)[i]) + ", got " +
-                                                    format_number((*max)[i]));
+                                                    exact_double((*min)[i]) + ", got " +
+                                                    exact_double((*max)[i]));
     ok = false;
   }
   if (!ok) return {};
@@ -409,9 +404,9 @@ void check_spacing_fits_tank(Reader& r, const Geometry& g) {
   const double extent = g.tank->max[thinnest] - g.tank->min[thinnest];
   if (extent >= 4 * *g.spacing) return;
   r.fail("/particle_spacing", "spacing too coarse for the tank: expected at most 1/4 of every tank extent (the tank is " +
-                                  format_number(extent) + " m along " + kAxisNames[thinnest] +
-                                  ", so at most " + format_number(extent / 4) + "), got " +
-                                  format_number(*g.spacing));
+                                  exact_double(extent) + " m along " + kAxisNames[thinnest] +
+                                  ", so at most " + exact_double(extent / 4) + "), got " +
+                                  exact_double(*g.spacing));
 }
 
 void read_fluid_blocks(Reader& r, ObjectReader& root, const Geometry& g, CaseConfig& cfg) {
@@ -438,25 +433,25 @@ void read_fluid_blocks(Reader& r, ObjectReader& root, const Geometry& g, CaseCon
       const std::string axis = std::to_string(i);
       if (g.tank && (*min)[i] < g.tank->min[i]) {
         r.fail(path + "/min/" + axis, "expected a number >= tank min[" + axis + "] = " +
-                                          format_number(g.tank->min[i]) + " (blocks lie inside the tank), got " +
-                                          format_number((*min)[i]));
+                                          exact_double(g.tank->min[i]) + " (blocks lie inside the tank), got " +
+                                          exact_double((*min)[i]));
         ok = false;
       }
       if (g.tank && (*max)[i] > g.tank->max[i]) {
         r.fail(path + "/max/" + axis, "expected a number <= tank max[" + axis + "] = " +
-                                          format_number(g.tank->max[i]) + " (blocks lie inside the tank), got " +
-                                          format_number((*max)[i]));
+                                          exact_double(g.tank->max[i]) + " (blocks lie inside the tank), got " +
+                                          exact_double((*max)[i]));
         ok = false;
       }
       const double thickness = (*max)[i] - (*min)[i];
       if (thickness <= 0) {
-        r.fail(path + "/max/" + axis, "expected a number > min[" + axis + "] = " + format_number((*min)[i]) +
-                                          ", got " + format_number((*max)[i]));
+        r.fail(path + "/max/" + axis, "expected a number > min[" + axis + "] = " + exact_double((*min)[i]) +
+                                          ", got " + exact_double((*max)[i]));
         ok = false;
       } else if (g.spacing && thickness < *g.spacing) {
-        r.fail(path + "/max/" + axis, "block is thinner than particle_spacing (" + format_number(*g.spacing) +
+        r.fail(path + "/max/" + axis, "block is thinner than particle_spacing (" + exact_double(*g.spacing) +
                                           ") along " + kAxisNames[i] + ": expected max - min >= " +
-                                          format_number(*g.spacing) + ", got " + format_number(thickness));
+                                          exact_double(*g.spacing) + ", got " + exact_double(thickness));
         ok = false;
       }
     }
@@ -509,7 +504,7 @@ void read_fluid(Reader& r, ObjectReader& root, const Geometry& g, CaseConfig& cf
   const Field written = fluid.optional("sound_speed_mps");
   if (const auto given = r.number(written, kPositive); given && c && std::abs(*given - *c) > 1e-12 * *c)
     r.fail(written.path, "sound_speed_mps is written by the engine and must equal the resolved sound_speed (" +
-                             format_number(*c) + ") or be left out, got " + format_number(*given));
+                             exact_double(*c) + ") or be left out, got " + exact_double(*given));
   if (c) {
     cfg.sound_speed = *c;
     fluid.put("sound_speed_mps", *c);
@@ -559,7 +554,7 @@ void check_in_tank(Reader& r, const std::string& path, double v, const Geometry&
   const Range inside = closed(g.tank->min[axis], g.tank->max[axis]);
   if (!inside.contains(v))
     r.fail(path, std::string("expected a number ") + inside.text() + " (inside the tank along " + kAxisNames[axis] +
-                     "), got " + format_number(v));
+                     "), got " + exact_double(v));
 }
 
 void read_gauges(Reader& r, ObjectReader& root, const Geometry& g, CaseConfig& cfg) {
@@ -668,14 +663,14 @@ void read_free_motion(Reader& r, ObjectReader& motion, const Geometry& g, SolidM
   if (auto v = r.number(of)) {
     m.omega = *v;
     if (m.omega != 0 && m.fixed_rotation)
-      r.fail(of.path, dim == 3 ? std::string("expected 0 (a 3D free body translates only), got ") + format_number(*v)
-                               : "expected 0 (\"theta\" is constrained), got " + format_number(*v));
+      r.fail(of.path, dim == 3 ? std::string("expected 0 (a 3D free body translates only), got ") + exact_double(*v)
+                               : "expected 0 (\"theta\" is constrained), got " + exact_double(*v));
   }
   for (int a = 0; a < dim; ++a)
     if (m.fixed_axis[static_cast<std::size_t>(a)] && m.velocity[static_cast<std::size_t>(a)] != 0)
       r.fail(child_path(motion.path() + "/velocity", static_cast<std::size_t>(a)),
              std::string("expected 0 (\"") + kAxisNames[a] + "\" is constrained), got " +
-                 format_number(m.velocity[static_cast<std::size_t>(a)]));
+                 exact_double(m.velocity[static_cast<std::size_t>(a)]));
 }
 
 // A solid's motion. Absent or {"kind": "fixed"}: fixed.
@@ -706,7 +701,7 @@ void read_motion(Reader& r, ObjectReader& solid, const Geometry& g, SolidMotion&
     if (fmin) m.f_min = *fmin;
     if (fmax) m.f_max = *fmax;
     if (fmin && fmax && *fmax <= *fmin)
-      r.fail(fmax_f.path, "expected a number > f_min = " + format_number(*fmin) + ", got " + format_number(*fmax));
+      r.fail(fmax_f.path, "expected a number > f_min = " + exact_double(*fmin) + ", got " + exact_double(*fmax));
     if (auto v = r.integer(motion.required("components"), closed(1, 10000))) m.components = *v;
     if (auto v = r.number(motion.required("focus_time"), kPositive)) m.focus_time = *v;
     if (auto v = r.number(motion.required("focus_x"), kPositive)) m.focus_x = *v;
@@ -731,8 +726,8 @@ void read_motion(Reader& r, ObjectReader& solid, const Geometry& g, SolidMotion&
           continue;
         }
         if (!m.t.empty() && *v <= m.t.back()) {
-          r.fail(child_path(tf.path, i), "expected times in increasing order: a number > " + format_number(m.t.back()) +
-                                             ", got " + format_number(*v));
+          r.fail(child_path(tf.path, i), "expected times in increasing order: a number > " + exact_double(m.t.back()) +
+                                             ", got " + exact_double(*v));
           ok = false;
         }
         m.t.push_back(*v);
@@ -782,7 +777,7 @@ bool read_vertices(Reader& r, const Field& f, const Geometry& g, SolidSpec& s) {
       const Range inside = closed(g.tank->min[a], g.tank->max[a]);
       if (!inside.contains((*v)[a])) {
         r.fail(child_path(p, a), std::string("expected a number ") + inside.text() + " (a solid lies inside the tank along " +
-                                     kAxisNames[a] + "), got " + format_number((*v)[a]));
+                                     kAxisNames[a] + "), got " + exact_double((*v)[a]));
         ok = false;
       }
     }
@@ -813,8 +808,8 @@ bool read_solid_box(Reader& r, ObjectReader& solid, const Geometry& g, SolidSpec
   bool ok = true;
   for (int a = 0; a < *g.dimension; ++a) {
     if ((*hi)[a] <= (*lo)[a]) {
-      r.fail(child_path(hi_f.path, a), "expected a number > lo[" + std::to_string(a) + "] = " + format_number((*lo)[a]) +
-                                           ", got " + format_number((*hi)[a]));
+      r.fail(child_path(hi_f.path, a), "expected a number > lo[" + std::to_string(a) + "] = " + exact_double((*lo)[a]) +
+                                           ", got " + exact_double((*hi)[a]));
       ok = false;
     }
     if (!g.tank) continue;
@@ -822,7 +817,7 @@ bool read_solid_box(Reader& r, ObjectReader& solid, const Geometry& g, SolidSpec
     for (const auto& [v, p] : {std::pair{(*lo)[a], lo_f.path}, std::pair{(*hi)[a], hi_f.path}})
       if (!inside.contains(v)) {
         r.fail(child_path(p, a), std::string("expected a number ") + inside.text() + " (a solid lies inside the tank along " +
-                                     kAxisNames[a] + "), got " + format_number(v));
+                                     kAxisNames[a] + "), got " + exact_double(v));
         ok = false;
       }
   }
@@ -896,8 +891,8 @@ void read_solids(Reader& r, ObjectReader& root, const Geometry& g, CaseConfig& c
       double thinnest = INFINITY;
       for (int a = 0; a < *g.dimension; ++a) thinnest = std::min(thinnest, b.max[a] - b.min[a]);
       if (thinnest < *g.spacing)
-        r.fail(path, "solid " + in_quotes(s.name) + " is thinner (" + format_number(thinnest) +
-                         " m) than particle_spacing (" + format_number(*g.spacing) + "): it would hold no ghost particles");
+        r.fail(path, "solid " + in_quotes(s.name) + " is thinner (" + exact_double(thinnest) +
+                         " m) than particle_spacing (" + exact_double(*g.spacing) + "): it would hold no ghost particles");
     }
     if (ok) cfg.solids.push_back(std::move(s));
   }
@@ -915,7 +910,7 @@ void read_sponge(Reader& r, ObjectReader& root, const Geometry& g, CaseConfig& c
   if (to) check_in_tank(r, to_f.path, *to, g, 0);
   if (!from || !to || !rr) return;
   if (*from == *to) {
-    r.fail(to_f.path, "expected a number != from = " + format_number(*from) + " (the zone has a length)");
+    r.fail(to_f.path, "expected a number != from = " + exact_double(*from) + " (the zone has a length)");
     return;
   }
   cfg.sponge = SpongeSpec{true, *from, *to, *rr};
@@ -939,18 +934,18 @@ void read_gate(Reader& r, ObjectReader& root, const Geometry& g, CaseConfig& cfg
   const Box& col = cfg.fluid_blocks.front();
   const double x0 = col.max[0], y0 = g.tank->min[1];
   if (x0 + *thickness > g.tank->max[0]) {
-    r.fail(th_f.path, "the gate (from the column's front x = " + format_number(x0) + ") would reach past the tank's end x = " +
-                          format_number(g.tank->max[0]));
+    r.fail(th_f.path, "the gate (from the column's front x = " + exact_double(x0) + ") would reach past the tank's end x = " +
+                          exact_double(g.tank->max[0]));
     return;
   }
   if (y0 + *height > g.tank->max[1]) {
-    r.fail(h_f.path, "expected a number <= the tank height " + format_number(g.tank->max[1] - y0) + ", got " +
-                         format_number(*height));
+    r.fail(h_f.path, "expected a number <= the tank height " + exact_double(g.tank->max[1] - y0) + ", got " +
+                         exact_double(*height));
     return;
   }
   if (g.spacing && *thickness < *g.spacing) {
-    r.fail(th_f.path, "expected a thickness >= particle_spacing (" + format_number(*g.spacing) + "), got " +
-                          format_number(*thickness));
+    r.fail(th_f.path, "expected a thickness >= particle_spacing (" + exact_double(*g.spacing) + "), got " +
+                          exact_double(*thickness));
     return;
   }
   SolidSpec s;

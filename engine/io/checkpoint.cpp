@@ -95,45 +95,6 @@ CheckpointData decode_checkpoint(std::string_view in, const std::string& what) {
   return d;
 }
 
-void fsync_path(const fs::path& path) {
-  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd < 0) sys_fail("cannot open", path);
-  const int rc = ::fsync(fd);
-  const int err = errno;
-  ::close(fd);
-  errno = err;
-  if (rc != 0) sys_fail("cannot fsync", path);
-}
-
-void write_file_durable(const fs::path& file, std::string_view bytes) {
-  const fs::path tmp = file.string() + ".tmp";
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) sys_fail("cannot create", tmp);
-  std::size_t done = 0;
-  while (done < bytes.size()) {
-    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
-    if (n < 0 && errno == EINTR) continue;
-    if (n < 0) {
-      const int err = errno;
-      ::close(fd);
-      ::unlink(tmp.c_str());
-      errno = err;
-      sys_fail("cannot write", tmp);
-    }
-    done += static_cast<std::size_t>(n);
-  }
-  if (::fsync(fd) != 0) {
-    const int err = errno;
-    ::close(fd);
-    ::unlink(tmp.c_str());
-    errno = err;
-    sys_fail("cannot fsync", tmp);
-  }
-  if (::close(fd) != 0) sys_fail("cannot close", tmp);
-  if (::rename(tmp.c_str(), file.c_str()) != 0) sys_fail("cannot rename onto", file);
-  fsync_path(file.parent_path().empty() ? fs::path(".") : file.parent_path());
-}
-
 std::string read_file_bytes(const fs::path& file) {
   std::ifstream f(file, std::ios::binary);
   if (!f) throw CheckpointError(file.string() + ": cannot open");

@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "io/case.hpp"
+#include "io/files.hpp"  // write_file_durable, fsync_path: the durable write
 
 namespace sph::io {
 
@@ -43,12 +44,6 @@ CheckpointData decode_checkpoint(std::string_view bytes, const std::string& what
 // FNV-1a, 64 bit.
 std::uint64_t fnv1a64(std::string_view bytes, std::uint64_t h = 0xcbf29ce484222325ull);
 
-// Write `bytes` to `file` so that a crash at any moment leaves either the old file or the whole
-// new one: write FILE.tmp, fsync it, rename it over FILE, fsync the folder. Throws
-// std::runtime_error with the path and errno text.
-void write_file_durable(const std::filesystem::path& file, std::string_view bytes);
-// fsync an existing file (its data reaches the disk) or a folder (its entries do).
-void fsync_path(const std::filesystem::path& path);
 std::string read_file_bytes(const std::filesystem::path& file);
 
 // One entry of latest.json: a complete checkpoint and the byte sizes of OUT/telemetry.ndjson and

@@ -5,6 +5,8 @@
 // HDF5 flattens a selection of many runs into an MPI datatype per dataset, which at 10^5-10^6
 // runs costs more than the write itself (tests/bench/snapshot_write.sh).
 #include "io/snapshot.hpp"
+#include "io/files.hpp"  // write_file_durable: the index
+#include "io/text.hpp"   // exact_double: the index's times
 
 #include "comm/agree.hpp"  // header only: the one error->all agreement
 
@@ -588,33 +590,13 @@ std::string xml_escape(const std::string& s) {
   return out;
 }
 
-// Shortest text that reads back to the same double: times in the index are exact and stable.
-std::string exact_double(double v) {
-  std::array<char, 32> buf{};
-  const auto result = std::to_chars(buf.data(), buf.data() + buf.size(), v);
-  return std::string(buf.data(), result.ptr);
-}
-
+// The index rewritten whole, durably (io::write_file_durable), so it is always valid, whatever
+// moment the run dies at.
 void write_atomically(const fs::path& file, const std::string& text) {
-  fs::path tmp = file;
-  tmp += ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    out.write(text.data(), static_cast<std::streamsize>(text.size()));
-    out.close();
-    if (!out) {
-      std::error_code ignored;
-      fs::remove(tmp, ignored);
-      throw std::runtime_error("XdmfSeries " + file.string() + ": cannot write " + tmp.string());
-    }
-  }
-  std::error_code ec;
-  fs::rename(tmp, file, ec);
-  if (ec) {
-    std::error_code ignored;
-    fs::remove(tmp, ignored);
-    throw std::runtime_error("XdmfSeries " + file.string() + ": cannot rename " + tmp.string() +
-                             ": " + ec.message());
+  try {
+    write_file_durable(file, text);
+  } catch (const std::runtime_error& e) {
+    throw std::runtime_error("XdmfSeries " + file.string() + ": " + e.what());
   }
 }
 

@@ -212,9 +212,16 @@ TEST(ServiceRuns, QueueIsFifoWithinTheRankBudget) {
   // b and d (1 rank each) fit together but only after a (2 ranks) has ended.
   EXPECT_GE(jb["started_at"].get<std::string>(), ja["ended_at"].get<std::string>());
   EXPECT_GE(jd["started_at"].get<std::string>(), ja["ended_at"].get<std::string>());
-  // e holds the whole budget; f waits behind it (strict FIFO) and can be cancelled there.
+  // e holds the whole budget; f waits behind it (strict FIFO) and can be cancelled there. Once e
+  // runs, a scheduling pass that began after that has looked at f with the budget taken.
   wait_case(*c, e, [](const json& j) { return j["state"] == "running"; });
-  std::this_thread::sleep_for(200ms);
+  auto& queue = svc.service().queue();
+  const auto passes = queue.scheduling_passes();
+  queue.wake();
+  const auto until = std::chrono::steady_clock::now() + 10s;
+  while (queue.scheduling_passes() < passes + 2 && std::chrono::steady_clock::now() < until)
+    std::this_thread::sleep_for(5ms);
+  ASSERT_GE(queue.scheduling_passes(), passes + 2) << "no scheduling pass after e started";
   EXPECT_EQ(get_case(*c, f)["state"], "queued");
   EXPECT_EQ(svc.service().queue().ranks_in_use(), 2);
   auto rf = c->Post(("/api/v1/cases/" + std::to_string(f) + "/cancel").c_str(), "", "application/json");
