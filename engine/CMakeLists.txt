@@ -13,11 +13,24 @@ target_include_directories(sph_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(sph_io PUBLIC sph_case MPI::MPI_CXX PkgConfig::HDF5P PRIVATE sph_warnings)
 
 # sph::engine - particles, kernels, cell list, physics, solver (no MPI in core/physics)
-add_library(sph_engine physics/solver.cpp physics/solver_solids.cpp physics/solids.cpp physics/rigid_body.cpp physics/waves.cpp physics/case_warnings.cpp comm/exchange.cpp app/run.cpp)
+# app/: run.cpp conducts the step loop; each output has its own writer, as LAMMPS keeps Output,
+# Thermo and Dump apart; comm/collectives.cpp holds the run's collectives, balance/ the balancer.
+add_library(sph_engine physics/solver.cpp physics/solver_solids.cpp physics/solids.cpp physics/rigid_body.cpp physics/waves.cpp physics/case_warnings.cpp comm/exchange.cpp
+  comm/collectives.cpp balance/load_balance.cpp
+  app/run.cpp app/gauge_output.cpp app/snapshot_output.cpp app/telemetry_output.cpp app/summary.cpp app/checkpoints.cpp)
 add_library(sph::engine ALIAS sph_engine)
 target_include_directories(sph_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(sph_engine PUBLIC sph_io sph_case Eigen3::Eigen MPI::MPI_CXX OpenMP::OpenMP_CXX PRIVATE sph_warnings)
 
+# -Wconversion where this branch keeps the code (app, io, core through them, balance); physics/ and
+# comm/ are left to their own renovation. The service has it on its targets too.
+target_compile_options(sph_case PRIVATE -Wconversion)
+target_compile_options(sph_io PRIVATE -Wconversion)
+set_source_files_properties(app/run.cpp app/gauge_output.cpp app/snapshot_output.cpp app/telemetry_output.cpp
+  app/summary.cpp app/checkpoints.cpp balance/load_balance.cpp comm/collectives.cpp
+  PROPERTIES COMPILE_OPTIONS -Wconversion)
+
 add_executable(sph-engine app/main.cpp)
 target_link_libraries(sph-engine PRIVATE sph_engine sph_warnings CLI11::CLI11)
+target_compile_options(sph-engine PRIVATE -Wconversion)
 target_compile_definitions(sph-engine PRIVATE SPH_VERSION="${PROJECT_VERSION}")

@@ -14,6 +14,7 @@
 #include <mpi.h>
 
 #include "app/run.hpp"
+#include "comm/collectives.hpp"
 #include "io/case.hpp"
 #include "io/disk.hpp"
 #include "physics/case_warnings.hpp"
@@ -221,10 +222,8 @@ int main(int argc, char** argv) {
   } catch (const std::exception& e) {
     std::fprintf(stderr, "sph-engine: rank %d: error: %s\n", rank, e.what());
     code = sph::exit_failed;
-    int size = 1;
-    MPI_Comm_size(MPI_COMM_WORLD, &size);
-    // An error on one rank: the others may be waiting in a collective, so stop them all.
-    if (size > 1) MPI_Abort(MPI_COMM_WORLD, sph::exit_failed);
+    // An error on one rank (error->one): the others may be waiting in a collective, so stop them all.
+    sph::comm::abort_job(MPI_COMM_WORLD, sph::exit_failed);
   }
   MPI_Finalize();
   return code;

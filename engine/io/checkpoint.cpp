@@ -1,10 +1,5 @@
 #include "io/checkpoint.hpp"
 
-#include <fcntl.h>
-#include <sys/stat.h>
-#include <unistd.h>
-
-#include <cerrno>
 #include <cstring>
 #include <fstream>
 #include <sstream>
@@ -30,10 +25,6 @@ T get(std::string_view in, std::size_t at) {
   T v;
   std::memcpy(&v, in.data() + at, sizeof v);
   return v;
-}
-
-[[noreturn]] void sys_fail(const std::string& what, const fs::path& p) {
-  throw std::runtime_error(what + " " + p.string() + ": " + std::strerror(errno));
 }
 
 }  // namespace

@@ -1,0 +1,96 @@
+#include "balance/load_balance.hpp"
+
+#include <algorithm>
+
+#include "comm/collectives.hpp"
+
+namespace sph::balance {
+
+template <int D>
+LoadBalance<D>::LoadBalance(const io::CaseConfig& cfg, MPI_Comm comm)
+    : cfg_(cfg), comm_(comm), ranks_(comm::size_of(comm)) {}
+
+template <int D>
+double LoadBalance<D>::local_load(const Solver<D>& solver, const comm::Exchange<D>& exchange,
+                                  const std::string& measure, double sph_s, double cpu_s) const {
+  if (measure == "time") return sph_s;
+  if (measure == "cpu_time") return cpu_s;
+  return static_cast<double>(solver.fluid_index().size() + 2 * solver.ghost_index().size() + exchange.halo_count());
+}
+
+template <int D>
+void LoadBalance<D>::start(Solver<D>& solver, comm::Exchange<D>& exchange, bool restarted) {
+  rules_ = {solver.params().dx, solver.halo_width(), cfg_.lb_tolerance, true};
+  if (cfg_.lb_initial && !restarted) initial(solver, exchange);
+  rules_.sum_columns = cfg_.lb_measure == "particles";
+}
+
+// Boundary iterations without advancing the physics, by particle count, until E_max < e_d (at
+// most 1000). No particle moves, so every move is one spacing.
+template <int D>
+void LoadBalance<D>::initial(Solver<D>& solver, comm::Exchange<D>& exchange) {
+  for (initial_iterations_ = 0; initial_iterations_ < 1000; ++initial_iterations_) {
+    const double mine = local_load(solver, exchange, "particles", 0, 0);
+    const auto loads = comm::all_gather(comm_, {&mine, 1});
+    initial_e_max_ = imbalance(loads);
+    if (initial_e_max_ < cfg_.lb_tolerance) break;
+    comm::Decomposition<D> dec = exchange.decomposition();
+    if (!rebalance(dec, loads, rules_)) break;
+    exchange.set_decomposition(dec);
+    solver.reshuffle();
+  }
+}
+
+template <int D>
+double LoadBalance<D>::check(Solver<D>& solver, comm::Exchange<D>* exchange, double sph_s, double cpu_s) {
+  if (!exchange || cfg_.lb_measure == "none") return 0.0;
+  // The time measures are summed over the steps since the last check, not one step's.
+  sph_s_ += sph_s;
+  cpu_s_ += cpu_s;
+  if (solver.steps() % cfg_.lb_interval != 0) return 0.0;
+  const double t0 = comm::wall_seconds();
+  constexpr int w = 1 + 2 * D;
+  std::array<double, w> mine{};
+  mine[0] = local_load(solver, *exchange, cfg_.lb_measure, sph_s_, cpu_s_);
+  sph_s_ = cpu_s_ = 0.0;
+  const auto crossed = exchange->take_crossings();
+  std::copy(crossed.begin(), crossed.end(), mine.begin() + 1);
+  const std::vector<double> all = comm::all_gather(comm_, mine);
+  std::vector<double> loads(static_cast<std::size_t>(ranks_));
+  Crossings<D> cross;
+  if (cfg_.lb_step == "crossing") cross.resize(static_cast<std::size_t>(ranks_));
+  for (std::size_t r = 0; r < loads.size(); ++r) {
+    loads[r] = all[r * w];
+    if (!cross.empty()) std::copy_n(all.begin() + static_cast<std::ptrdiff_t>(r * w + 1), 2 * D, cross[r].begin());
+  }
+  e_max_.push_back(imbalance(loads));
+  comm::Decomposition<D> dec = exchange->decomposition();
+  if (e_max_.back() > cfg_.lb_tolerance && rebalance(dec, loads, rules_, cross)) exchange->set_decomposition(dec);
+  return comm::wall_seconds() - t0;
+}
+
+template <int D>
+io::json LoadBalance<D>::summary(double check_time_share, double critical_path_s) const {
+  const std::size_t skip = e_max_.size() / 10;
+  double sum = 0, mx = 0;
+  for (std::size_t k = skip; k < e_max_.size(); ++k) {
+    sum += e_max_[k];
+    mx = std::max(mx, e_max_[k]);
+  }
+  const std::size_t n = e_max_.size() - skip;
+  io::json lb;
+  lb["measure"] = cfg_.lb_measure;
+  lb["checks"] = e_max_.size();
+  lb["e_max_mean"] = n ? sum / static_cast<double>(n) : 0.0;
+  lb["e_max_max"] = mx;
+  lb["check_time_share"] = check_time_share;
+  lb["critical_path_s"] = critical_path_s;
+  lb["initial_iterations"] = initial_iterations_;
+  lb["initial_e_max"] = initial_e_max_;
+  return lb;
+}
+
+template class LoadBalance<2>;
+template class LoadBalance<3>;
+
+}  // namespace sph::balance
