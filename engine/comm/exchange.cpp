@@ -1,5 +1,7 @@
 #include "comm/exchange.hpp"
 
+#include "core/cpu_time.hpp"
+
 #include <algorithm>
 #include <ctime>
 #include <cstdlib>
@@ -9,24 +11,18 @@
 namespace sph::comm {
 
 namespace {
-double thread_cpu() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
-}
-
 // Adds the wall and thread CPU time of a scope to the communication totals and its wall time to
 // one phase's.
 struct CommTimer {
   double& wall;
   double& cpu;
   double& phase;
-  double t0 = MPI_Wtime(), c0 = thread_cpu();
+  double t0 = MPI_Wtime(), c0 = thread_cpu_seconds();
   ~CommTimer() {
     const double w = MPI_Wtime() - t0;
     wall += w;
     phase += w;
-    cpu += thread_cpu() - c0;
+    cpu += thread_cpu_seconds() - c0;
   }
 };
 }  // namespace
