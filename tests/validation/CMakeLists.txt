@@ -23,7 +23,7 @@ foreach(check delta_noise shifting_order dt_edge still_water_long impact_bounded
 endforeach()
 
 # Waves (issue 13): the analysis of tests/validation/waves.py on synthetic signals, and the Stokes flume at
-# a CI resolution (d/dx = 14, periods 5-7 after the ramp, 2 ranks), judged against the README's figures.
+# a CI resolution (d/dx = 14, periods 5-6 after the ramp, 2 ranks), judged against the README's figures.
 foreach(check analysis flume)
   add_test(NAME Validation.Waves.${check}
            COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/wave_checks.py $<TARGET_FILE:sph-engine> ${check}

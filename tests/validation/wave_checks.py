@@ -18,12 +18,14 @@ import waves  # noqa: E402
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 FLUME = os.path.join(ROOT, "engine", "cases", "stokes_flume_2d.json")
 
-# CI size: d/dx = 14 and periods 5-7 after the ramp (t = 12-18 s) instead of 5-10.
-FLUME_CI_SETS = ["particle_spacing=0.05", "time.end=18.2", "output.snapshot_interval=0", "output.gauge_interval=0.02"]
-FLUME_CI_PERIODS = (4, 7)
+# CI size: d/dx = 14 and periods 5-6 after the ramp (t = 12-16 s) instead of 5-10. (Periods 5-7, to
+# 18.2 s, measured 0.119, 0.372, 0.0474, 0.0242, 0.0239 on the same run, 2026-12-22: 2 s more for
+# no change of verdict.)
+FLUME_CI_SETS = ["particle_spacing=0.05", "time.end=16.2", "output.snapshot_interval=0", "output.gauge_interval=0.02"]
+FLUME_CI_PERIODS = (4, 6)
 # What the CI resolution must reach (README "Wave flume": the figures at d/dx = 14; the shipped default's
 # targets are in the case's accuracy_target and are checked by the study, not here).
-# Measured at this size (2026-12-16): 0.120, 0.369, 0.0445, 0.0195, 0.025 (README "Wave flume").
+# Measured at this size over periods 5-6 (2026-12-22): 0.108, 0.404, 0.0459, 0.0209, 0.0279 (README "Wave flume").
 FLUME_CI = {"wave_a1_err": 0.15, "wave_a2_err": 0.5, "wave_phase_T": 0.06, "wave_decay_per_L": 0.05,
             "wave_reflection": 0.05}
 
