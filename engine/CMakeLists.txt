@@ -25,13 +25,11 @@ add_library(sph::engine ALIAS sph_engine)
 target_include_directories(sph_engine PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(sph_engine PUBLIC sph_io sph_case Eigen3::Eigen MPI::MPI_CXX OpenMP::OpenMP_CXX PRIVATE sph_warnings)
 
-# -Wconversion where this branch keeps the code (app, io, core through them, balance); physics/ and
-# comm/ are left to their own renovation. The service has it on its targets too.
+# -Wconversion on every engine target (core is header-only and compiled through them), as on the
+# service's: a narrowing conversion is written as a cast, so the reader sees it.
 target_compile_options(sph_case PRIVATE -Wconversion)
 target_compile_options(sph_io PRIVATE -Wconversion)
-set_source_files_properties(app/run.cpp app/gauge_output.cpp app/snapshot_output.cpp app/telemetry_output.cpp
-  app/summary.cpp app/checkpoints.cpp balance/load_balance.cpp comm/collectives.cpp
-  PROPERTIES COMPILE_OPTIONS -Wconversion)
+target_compile_options(sph_engine PRIVATE -Wconversion)
 
 add_executable(sph-engine app/main.cpp)
 target_link_libraries(sph-engine PRIVATE sph_engine sph_warnings CLI11::CLI11)
