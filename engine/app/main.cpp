@@ -161,9 +161,8 @@ int main(int argc, char** argv) {
     limits.max_memory_bytes = a.max_memory;
     limits.memory_limit_name = "--max-memory";
     if (a.max_memory == 0) {
-      unsigned long long avail = rank == 0 ? sph::io::available_memory_bytes() : 0;
-      MPI_Bcast(&avail, 1, MPI_UNSIGNED_LONG_LONG, 0, MPI_COMM_WORLD);
-      limits.max_memory_bytes = avail;
+      limits.max_memory_bytes =
+          sph::comm::broadcast(MPI_COMM_WORLD, rank == 0 ? sph::io::available_memory_bytes() : 0ULL);
       limits.memory_limit_name = "MemAvailable";
     }
     int ranks = 1;
@@ -179,8 +178,7 @@ int main(int argc, char** argv) {
     } catch (const sph::io::CaseError& e) {
       case_error = e;
     }
-    int bad = case_error ? 1 : 0, any_bad = 0;
-    MPI_Allreduce(&bad, &any_bad, 1, MPI_INT, MPI_MAX, MPI_COMM_WORLD);
+    const int any_bad = sph::comm::all_max(MPI_COMM_WORLD, case_error ? 1 : 0);
     if (case_error) throw *case_error;
     if (any_bad) {
       MPI_Finalize();

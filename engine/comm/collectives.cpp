@@ -55,6 +55,12 @@ int all_min(MPI_Comm comm, int v) {
   return out;
 }
 
+int all_max(MPI_Comm comm, int v) {
+  int out = 0;
+  MPI_Allreduce(&v, &out, 1, MPI_INT, MPI_MAX, comm);
+  return out;
+}
+
 void all_sum_exact(MPI_Comm comm, std::span<ExactSum> v) {
   const std::size_t n = v.size(), size = static_cast<std::size_t>(size_of(comm));
   std::vector<std::uint64_t> lo(n);
@@ -170,6 +176,11 @@ void broadcast(MPI_Comm comm, std::span<double> v, int root) {
 
 void broadcast(MPI_Comm comm, std::span<char> v, int root) {
   MPI_Bcast(v.data(), count_of(v.size()), MPI_CHAR, root, comm);
+}
+
+unsigned long long broadcast(MPI_Comm comm, unsigned long long v, int root) {
+  MPI_Bcast(&v, 1, MPI_UNSIGNED_LONG_LONG, root, comm);
+  return v;
 }
 
 std::string share_from_root(MPI_Comm comm, std::string root_error, int root) {

@@ -35,6 +35,7 @@ void all_sum(MPI_Comm comm, std::span<long> v);
 void all_max(MPI_Comm comm, std::span<double> v);
 unsigned long long all_min(MPI_Comm comm, unsigned long long v);
 int all_min(MPI_Comm comm, int v);
+int all_max(MPI_Comm comm, int v);
 // Element-wise exact sums over the ranks: every rank's 128-bit words are gathered and added in
 // rank order, so the result is the same bits on every rank and for any decomposition.
 void all_sum_exact(MPI_Comm comm, std::span<ExactSum> v);
@@ -78,6 +79,7 @@ void broadcast(MPI_Comm comm, std::string& s, int root = 0);  // the size first,
 void broadcast(MPI_Comm comm, std::vector<double>& v, int root = 0);  // in pieces of 2^28 values
 void broadcast(MPI_Comm comm, std::span<double> v, int root);
 void broadcast(MPI_Comm comm, std::span<char> v, int root);
+unsigned long long broadcast(MPI_Comm comm, unsigned long long v, int root = 0);  // root's value
 
 // --- errors ---
 // error->all from rank `root`: its message ("" for none) reaches every rank, and the same answer
