@@ -34,7 +34,10 @@ double Solver<D>::step() {
     dt = p_.dt_fixed ? *p_.dt_fixed : dt_from({m[0], m[1]});
     if (keep_lists(m, dt)) {
       ++list_age_;
-      refresh(group_state);  // the halo copies at t^n (their owners moved them last step)
+      // The halo copies at t^n (their owners moved them last step): compute_rates waits for them
+      // after the work that reads no halo state.
+      begin_refresh(group_state);
+      state_in_flight_ = true;
     } else {
       if (comm_) redistribute();
       sort_particles();
@@ -101,7 +104,12 @@ double Solver<D>::step() {
   // neighbour-list skin since the build (only possible in the step right after one, see
   // keep_lists) makes the step invalid, and check_stability reports it (exit 3).
   skin_violation_ = std::sqrt(disp2) > 0.5 * skin_ ? std::optional<std::uint64_t>(gid(fastest)) : std::nullopt;
-  refresh(group_state);
+  if (gather_form()) {
+    begin_refresh(group_state);  // compute_rates waits for it behind the interior work
+    state_in_flight_ = true;
+  } else {
+    refresh(group_state);
+  }
   if (!solids_.empty()) place_solids(t_ + 0.5 * dt, false);  // the solids at the corrector's stage
 
   // Corrector: rates at t^{n+1/2}; φ^{n+1} = φ^n + dt F^{n+1/2}, r^{n+1} = r^n + dt u^{n+1/2}.

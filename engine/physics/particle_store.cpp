@@ -115,6 +115,7 @@ void Solver<D>::sort_particles() {
   if (gather_form()) build_gather_lists();
   else build_half_list();
   select_active_ghosts();
+  if (gather_form()) split_for_overlap();
   for (int a = 0; a < D; ++a) {
     x_build_[a].resize(fluid_idx_.size());
     for (std::size_t q = 0; q < fluid_idx_.size(); ++q) x_build_[a][q] = x_[a][fluid_idx_[q]];

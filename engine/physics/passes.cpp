@@ -20,8 +20,12 @@ namespace sph {
 
 template <int D>
 void Solver<D>::density_gradient_pass() {
-  if (gather_form()) density_gradient_gather();
-  else density_gradient_scatter();
+  if (gather_form()) {
+    compute_volumes(2);
+    density_gradient_gather(nullptr, fluid_idx_.size());
+  } else {
+    density_gradient_scatter();
+  }
 }
 
 namespace {
@@ -72,12 +76,21 @@ void finish_gradient(const double* ai, double& lambda, double* grad, double* nor
 }  // namespace
 
 template <int D>
-void Solver<D>::density_gradient_gather() {
-  const Kernel<D> K = kernel_;
+void Solver<D>::compute_volumes(int part) {
+  // V_j = m_j / ρ_j of every local particle: part 0 those whose state is final before the state
+  // refresh lands (state_ready_), part 1 the others, part 2 all (elementwise: the same bits).
   const std::size_t n = rho_.size();
   volume_.resize(n);
+  const std::uint8_t* ready = state_ready_.data();
+  const bool all = part == 2 || state_ready_.size() != n;
 #pragma omp parallel for schedule(static)
-  for (std::size_t i = 0; i < n; ++i) volume_[i] = mass_[i] / rho_[i];  // V_j = m_j / ρ_j
+  for (std::size_t i = 0; i < n; ++i)
+    if (all || ready[i] == (part == 0 ? 1 : 0)) volume_[i] = mass_[i] / rho_[i];
+}
+
+template <int D>
+void Solver<D>::density_gradient_gather(const std::uint32_t* qs, std::size_t nq) {
+  const Kernel<D> K = kernel_;
   constexpr int NB = D * (D + 1) / 2;
   constexpr int NA = NB + 2 * D;
   const double s2 = K.support * K.support;
@@ -87,15 +100,16 @@ void Solver<D>::density_gradient_gather() {
   const double* R = rho_.data();
   // The distance of each pair within the support is kept for the force pass (-1 for a pair of
   // the list beyond it), beside the list.
-  const std::size_t nf = fluid_idx_.size();
   nbr_r_.resize(gl_j_.size());
   double* NR = nbr_r_.data();
   const std::uint32_t* GJ = gl_j_.data();
   const std::uint32_t* GO = gl_off_.data();
   const std::uint32_t* FI = fluid_idx_.data();
-  // Each particle's own sums, over its list in order: the same bits for any thread count.
+  // Each particle's own sums, over its list in order: the same bits for any thread count, and
+  // for any split of the fluid into parts (qs: positions in fluid_idx_; null: all of them).
 #pragma omp parallel for schedule(dynamic, 64)
-  for (std::size_t q = 0; q < nf; ++q) {
+  for (std::size_t k = 0; k < nq; ++k) {
+    const std::size_t q = qs ? qs[k] : k;
     const std::uint32_t i = FI[q];
     double ai[NA] = {};
     double xi[D];
@@ -242,13 +256,18 @@ template <bool Delta, bool Shift>
 void Solver<D>::force_pass_dispatch() {
   // The pass as it was before solids, word for word, for a case without them (see ghost_pass_tank);
   // with solids, the same pass that also sums the fluid's force on each solid (solver_solids.cpp).
-  if (solids_.empty()) force_pass<Delta, Shift>();
-  else force_pass_solids<Delta, Shift>();
+  if (solids_.empty()) {
+    double max_a2 = 0;
+    force_pass<Delta, Shift>(nullptr, fluid_idx_.size(), max_a2);
+    max_acc_ = std::sqrt(max_a2);
+  } else {
+    force_pass_solids<Delta, Shift>();
+  }
 }
 
 template <int D>
 template <bool Delta, bool Shift>
-void Solver<D>::force_pass() {
+void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_a2) {
   // Gather form: each owned fluid particle sums the terms of its pairs within the support (the
   // density-gradient pass's list of them), in its list's order, alone: any thread count gives
   // the same bits. Each term is the scatter form's k-side term of the pair (i, j).
@@ -275,10 +294,11 @@ void Solver<D>::force_pass() {
   const double* NR = nbr_r_.data();
   const std::uint32_t* GO = gl_off_.data();
   const std::uint32_t* FI = fluid_idx_.data();
-  const std::size_t nf = fluid_idx_.size();
-  double max_acc = 0;
+  // qs: positions in fluid_idx_ (null: all of them); max_a2 takes the largest |a|² of the part.
+  double max_acc = max_a2;
 #pragma omp parallel for schedule(dynamic, 64) reduction(max : max_acc)
-  for (std::size_t q = 0; q < nf; ++q) {
+  for (std::size_t k = 0; k < nq; ++k) {
+    const std::size_t q = qs ? qs[k] : k;
     const std::uint32_t i = FI[q];
     double ai[NF] = {};
     double xi[D], ui[D], gi[D];
@@ -330,27 +350,95 @@ void Solver<D>::force_pass() {
     max_acc = std::max(max_acc, a2);
     drho_[i] = rho_i * ai[DIV] + (Delta ? delta_h_c * ai[DIF] : 0.0);
   }
-  max_acc_ = std::sqrt(max_acc);
+  max_a2 = max_acc;
 }
 
 template <int D>
 void Solver<D>::compute_rates(bool with_shifting) {
-  ghost_pass();  // owned and halo ghosts: no refresh (see select_active_ghosts)
-  density_gradient_pass();
-  refresh(group_gradient);
   const bool delta = p_.delta > 0;
-  if (delta && with_shifting) force_pass_dispatch<true, true>();
-  else if (delta) force_pass_dispatch<true, false>();
-  else if (with_shifting) force_pass_dispatch<false, true>();
-  else force_pass_dispatch<false, false>();
+  if (!gather_form()) {
+    ghost_pass();  // owned and halo ghosts: no refresh (see select_active_ghosts)
+    density_gradient_pass();
+    refresh(group_gradient);
+    if (delta && with_shifting) force_pass_dispatch<true, true>();
+    else if (delta) force_pass_dispatch<true, false>();
+    else if (with_shifting) force_pass_dispatch<false, true>();
+    else force_pass_dispatch<false, false>();
+    return;
+  }
+  // Gather form, with the halo refreshes behind the work that reads no halo data (issue 15; the
+  // parts are fixed at each list build, split_for_overlap). A state refresh may be in flight
+  // (step() began it): first the ghosts, volumes and density gradients that read only owned
+  // state, then the wait, then the rest. The gradient refresh: the force terms of the fluid whose
+  // lists hold no halo fluid, the wait, then the rest. Each particle's sums are its own, in its
+  // list's order, so the split changes no bit.
+  const std::uint32_t* GF = ghost_first_q_.data();
+  const std::uint32_t* GL = ghost_last_q_.data();
+  ghost_pass_tank(GF, ghost_first_q_.size());
+  compute_volumes(0);
+  density_gradient_gather(state_first_q_.data(), state_first_q_.size());
+  if (state_in_flight_) end_refresh();
+  state_in_flight_ = false;
+  ghost_pass_tank(GL, ghost_last_q_.size());
+  compute_volumes(1);
+  density_gradient_gather(state_last_q_.data(), state_last_q_.size());
+  begin_refresh(group_gradient);
+  double max_a2 = 0;
+  auto part = [&](const std::vector<std::uint32_t>& qs) {
+    if (delta && with_shifting) force_pass<true, true>(qs.data(), qs.size(), max_a2);
+    else if (delta) force_pass<true, false>(qs.data(), qs.size(), max_a2);
+    else if (with_shifting) force_pass<false, true>(qs.data(), qs.size(), max_a2);
+    else force_pass<false, false>(qs.data(), qs.size(), max_a2);
+  };
+  part(grad_first_q_);
+  end_refresh();
+  part(grad_last_q_);
+  max_acc_ = std::sqrt(max_a2);
+}
+
+template <int D>
+void Solver<D>::split_for_overlap() {
+  // Which work reads halo data, once per list build (the lists, the halo and the active ghosts are
+  // fixed until the next one). state_ready_[j]: j's state is final before the state refresh lands
+  // (owned fluid; a ghost that is inactive or whose node list holds owned fluid only).
+  const std::size_t n = key_.size();
+  auto halo_fluid = [&](std::uint32_t j) { return !owned_[j] && ghost_ref_[j] < 0; };
+  state_ready_.assign(n, 0);
+  for (std::size_t i = 0; i < n; ++i) state_ready_[i] = ghost_ref_[i] >= 0 || owned_[i];
+  ghost_first_q_.clear();
+  ghost_last_q_.clear();
+  for (std::size_t q = 0; q + 1 < gnode_off_.size(); ++q) {
+    bool clean = true;
+    for (std::uint32_t m = gnode_off_[q]; m < gnode_off_[q + 1]; ++m) clean = clean && !halo_fluid(gnode_j_[m]);
+    (clean ? ghost_first_q_ : ghost_last_q_).push_back(static_cast<std::uint32_t>(q));
+    if (!clean) state_ready_[ghost_active_[q]] = 0;
+  }
+  state_first_q_.clear();
+  state_last_q_.clear();
+  grad_first_q_.clear();
+  grad_last_q_.clear();
+  for (std::size_t q = 0; q < fluid_idx_.size(); ++q) {
+    bool ready = true, no_halo = true;
+    for (std::uint32_t m = gl_off_[q]; m < gl_off_[q + 1]; ++m) {
+      const std::uint32_t j = gl_j_[m];
+      ready = ready && state_ready_[j];
+      no_halo = no_halo && !halo_fluid(j);
+    }
+    (ready ? state_first_q_ : state_last_q_).push_back(static_cast<std::uint32_t>(q));
+    (no_halo ? grad_first_q_ : grad_last_q_).push_back(static_cast<std::uint32_t>(q));
+  }
 }
 
 template void Solver<2>::density_gradient_pass();
-template void Solver<2>::density_gradient_gather();
+template void Solver<2>::density_gradient_gather(const std::uint32_t*, std::size_t);
+template void Solver<2>::compute_volumes(int);
+template void Solver<2>::split_for_overlap();
 template void Solver<2>::density_gradient_scatter();
 template void Solver<2>::compute_rates(bool);
 template void Solver<3>::density_gradient_pass();
-template void Solver<3>::density_gradient_gather();
+template void Solver<3>::density_gradient_gather(const std::uint32_t*, std::size_t);
+template void Solver<3>::compute_volumes(int);
+template void Solver<3>::split_for_overlap();
 template void Solver<3>::density_gradient_scatter();
 template void Solver<3>::compute_rates(bool);
 

@@ -186,7 +186,8 @@ class Solver {
   void update_pressure();
   // Interpolate the ghost values from the fluid (Marrone 2011 nodes; linear MLS, Shepard fallback).
   void ghost_pass();
-  [[gnu::noinline]] void ghost_pass_tank();    // without solids (see solver.cpp)
+  // without solids (see walls.cpp): the active ghosts at positions qs[0..nq) (null qs: 0..nq)
+  [[gnu::noinline]] void ghost_pass_tank(const std::uint32_t* qs, std::size_t nq);
   [[gnu::noinline]] void ghost_pass_solids();  // the tank's and the solids' ghosts
   // Renormalised density gradient <∇ρ>^L, L_i and the free-surface indicator λ_i of every fluid particle.
   void density_gradient_pass();
@@ -224,10 +225,14 @@ class Solver {
     begin_refresh(group);
     end_refresh();
   }
+  // Gather form (no solids), the fluid at positions qs[0..nq) of fluid_idx_ (null qs: 0..nq).
   template <bool Delta, bool Shift>
-  void force_pass();  // gather form (no solids)
+  void force_pass(const std::uint32_t* qs, std::size_t nq, double& max_a2);
   void density_gradient_scatter();  // half list, scatter (with solids)
-  void density_gradient_gather();   // full lists, gather, threaded (without solids)
+  void density_gradient_gather(const std::uint32_t* qs, std::size_t nq);  // full lists, gather, threaded
+  void compute_volumes(int part);  // volume_: 0 the state_ready_ particles, 1 the others, 2 all
+  // The parts of the gather form's passes around the halo refreshes (compute_rates), at a build.
+  void split_for_overlap();
   void build_half_list();           // the half Verlet list of the scatter form
   void build_gather_lists();        // the full Verlet list of every owned fluid particle
   template <bool Delta, bool Shift>
@@ -304,6 +309,15 @@ class Solver {
   std::vector<std::uint32_t> fluid_end_;             // per cell: end of its fluid (fluid first)
   // active ghosts (sorted index) and the fluid near each one's node: gnode_j_[gnode_off_[q] ..)
   std::vector<std::uint32_t> ghost_active_, gnode_off_, gnode_j_;
+  // Communication behind work (gather form, fixed at each list build by split_for_overlap):
+  // positions in ghost_active_ of the ghosts whose node lists hold no halo fluid (first) and the
+  // others (last); positions in fluid_idx_ of the fluid whose lists read no halo state, directly
+  // or through a ghost (state_first), and the others; of the fluid whose lists hold no halo fluid
+  // (grad_first: its force terms need no refreshed gradient), and the others.
+  std::vector<std::uint32_t> ghost_first_q_, ghost_last_q_, state_first_q_, state_last_q_;
+  std::vector<std::uint32_t> grad_first_q_, grad_last_q_;
+  std::vector<std::uint8_t> state_ready_;  // per local particle, see split_for_overlap
+  bool state_in_flight_ = false;           // step() began a state refresh; compute_rates ends it
   std::vector<std::array<double, D>> probes_;  // pressure gauge positions
   std::vector<double> acc_a_, acc_f_;                // pair-pass accumulators, particle-major
   std::vector<double> nbr_r_;  // a neighbour is a free-surface particle

@@ -77,7 +77,7 @@ void Solver<D>::select_active_ghosts() {
 
 template <int D>
 void Solver<D>::ghost_pass() {
-  if (solids_.empty()) ghost_pass_tank();
+  if (solids_.empty()) ghost_pass_tank(nullptr, ghost_active_.size());
   else ghost_pass_solids();
 }
 
@@ -87,7 +87,7 @@ void Solver<D>::ghost_pass() {
 // of this loop with a solid branch in it changed the 2D dam break's results in the 9th digit after
 // 400 steps). ghost_pass_solids is the same interpolation with the solids' wall conditions.
 template <int D>
-void Solver<D>::ghost_pass_tank() {
+void Solver<D>::ghost_pass_tank(const std::uint32_t* qs, std::size_t nq) {
   const Kernel<D> K = kernel_;  // a local copy: stores through array pointers cannot alias it
   using Mat = Eigen::Matrix<double, D + 1, D + 1>;
   using Vec = Eigen::Matrix<double, D + 1, 1>;
@@ -95,10 +95,11 @@ void Solver<D>::ghost_pass_tank() {
   const double inv_h = 1.0 / p_.h;
   const double c2 = p_.c0 * p_.c0;
   const double* M = mass_.data();
-  const std::size_t n_active = ghost_active_.size();
-  // Each active ghost from its own node's list: the same bits for any thread count.
+  // Each active ghost from its own node's list: the same bits for any thread count, and for any
+  // split of the active ghosts into parts (qs: positions in ghost_active_; null: all of them).
 #pragma omp parallel for schedule(dynamic, 32)
-  for (std::size_t q = 0; q < n_active; ++q) {
+  for (std::size_t k = 0; k < nq; ++k) {
+    const std::size_t q = qs ? qs[k] : k;
     const std::uint32_t g = ghost_active_[q];
     const GhostNode<D>& gn = ghosts_[static_cast<std::size_t>(ghost_ref_[g])];
     // A = Σ w d dᵀ, F = Σ w d [ρ, u]ᵀ (one column per field), d = (1, (x_j - node)/h).
@@ -234,13 +235,13 @@ double Solver<D>::halo_width_of(std::size_t i) const {
 
 template void Solver<2>::select_active_ghosts();
 template void Solver<2>::ghost_pass();
-template void Solver<2>::ghost_pass_tank();
+template void Solver<2>::ghost_pass_tank(const std::uint32_t*, std::size_t);
 template void Solver<2>::keep_inside_walls();
 template double Solver<2>::halo_width() const;
 template double Solver<2>::halo_width_of(std::size_t) const;
 template void Solver<3>::select_active_ghosts();
 template void Solver<3>::ghost_pass();
-template void Solver<3>::ghost_pass_tank();
+template void Solver<3>::ghost_pass_tank(const std::uint32_t*, std::size_t);
 template void Solver<3>::keep_inside_walls();
 template double Solver<3>::halo_width() const;
 template double Solver<3>::halo_width_of(std::size_t) const;
