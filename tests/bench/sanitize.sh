@@ -23,10 +23,12 @@ targets=(sph-engine sph-unit-tests)
 unit_skip='^$'
 [ "${QUICK:-0}" = 1 ] && unit_skip='^(Cli|schemas)'
 
-cmake --build "$build" --target "${targets[@]}" -j"$jobs" || exit 2
-
+# Set before the build: gtest_discover_tests runs each test binary (--gtest_list_tests) at build
+# time, and LeakSanitizer's report at its exit (Open MPI's allocations) failed that discovery.
 export ASAN_OPTIONS=detect_leaks=0:abort_on_error=1:halt_on_error=1
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
+cmake --build "$build" --target "${targets[@]}" -j"$jobs" || exit 2
+
 cd "$build" || exit 2
 status=0
 # schemas.api_answers starts sph-service with the fake engine; the unit label holds it too.
