@@ -1,43 +1,50 @@
 // The SPH pair terms of the seed paper's §2, each a small pure function of one pair (i, j).
 // Conventions: r_ij = r_i - r_j, u_ij = u_i - u_j, F = (dW/dr)/r so that ∇_i W_ij = F r_ij,
 // V_j = m_j / rho_j. Each function returns the scalar that multiplies r_ij (vector terms) or the
-// scalar increment (scalar terms); loops own iteration, these own the formulae.
+// scalar increment (scalar terms); loops own iteration, these own the formulae. T is double, or
+// four pairs at once (lanes::vd, physics/lanes.hpp): one definition of each formula for both.
 #pragma once
 
 namespace sph::terms {
 
 // Pressure gradient, seed eq. (2): -(1/rho_i) Σ (p_j + p_i) ∇_i W_ij V_j.
 // Returns the coefficient of r_ij before the 1/rho_i factor, applied once per particle.
-inline double pressure(double p_i, double p_j, double F, double V_j) { return -(p_i + p_j) * F * V_j; }
+template <class T>
+inline T pressure(T p_i, T p_j, T F, T V_j) { return -(p_i + p_j) * F * V_j; }
 
 // Artificial viscosity, seed eq. (3): α h c Σ π_ij ∇_i W_ij V_j with
 // π_ij = (u_j - u_i)·(r_j - r_i) / (|r_ij|² + ε h²) = u_ij·r_ij / (r² + ε h²).
-inline double viscosity(double alpha_h_c, double uij_dot_rij, double r2, double eps_h2, double F, double V_j) {
+template <class T>
+inline T viscosity(double alpha_h_c, T uij_dot_rij, T r2, double eps_h2, T F, T V_j) {
   return alpha_h_c * uij_dot_rij / (r2 + eps_h2) * F * V_j;
 }
 
 // Velocity divergence of the continuity equation, seed eq. (4)/(7):
 // -ρ_i Σ (u_j - u_i)·∇_i W_ij V_j = ρ_i Σ F (u_ij·r_ij) V_j. Returns the term before the ρ_i factor.
 // (The seed's eq. (7) omits ρ_i; eq. (1) and Marrone et al. 2011 have it.)
-inline double divergence(double uij_dot_rij, double F, double V_j) { return F * uij_dot_rij * V_j; }
+template <class T>
+inline T divergence(T uij_dot_rij, T F, T V_j) { return F * uij_dot_rij * V_j; }
 
 // δ-SPH diffusive term, seed eqs. (5)-(6) (Antuono et al. 2010, Marrone et al. 2011):
 // Ψ_ij·∇_i W_ij V_j with Ψ_ij = 2(ρ_j - ρ_i)(r_j - r_i)/|r_ij|² - (<∇ρ>_i^L + <∇ρ>_j^L).
 // Since (r_j - r_i)·r_ij = -|r_ij|², this is F V_j [-2(ρ_j - ρ_i) - (g_i + g_j)·r_ij].
 // Returns the term before the δ h c factor.
-inline double density_diffusion(double rho_i, double rho_j, double gsum_dot_rij, double F, double V_j) {
+template <class T>
+inline T density_diffusion(T rho_i, T rho_j, T gsum_dot_rij, T F, T V_j) {
   return F * V_j * (-2.0 * (rho_j - rho_i) - gsum_dot_rij);
 }
 
 // Renormalisation matrix, seed eq. (6): B_i = Σ (r_j - r_i) ⊗ ∇_i W_ij V_j = -Σ F V_j r_ij ⊗ r_ij,
 // and L_i = B_i^{-1}. Returns the (symmetric) weight of r_ij ⊗ r_ij.
-inline double renormalisation_weight(double F, double V_j) { return -F * V_j; }
+template <class T>
+inline T renormalisation_weight(T F, T V_j) { return -F * V_j; }
 
 // Particle shifting concentration gradient (Sun et al. 2017, the δ+-SPH form of Lind et al. 2012):
 // Σ [1 + R (W_ij / W(Δx))^n] ∇_i W_ij V_j, with R = 0.2, n = 4 against tensile clumping.
-inline double shifting(double W_ij, double inv_W_dx, double F, double V_j) {
-  const double q = W_ij * inv_W_dx;
-  const double q2 = q * q;
+template <class T>
+inline T shifting(T W_ij, double inv_W_dx, T F, T V_j) {
+  const T q = W_ij * inv_W_dx;
+  const T q2 = q * q;
   return (1.0 + 0.2 * q2 * q2) * F * V_j;
 }
 

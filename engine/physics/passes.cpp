@@ -13,6 +13,7 @@
 #include <Eigen/Dense>
 #include <omp.h>
 
+#include "physics/lanes.hpp"
 #include "physics/pair_terms.hpp"
 #include "physics/solver_internal.hpp"
 
@@ -37,7 +38,10 @@ double min_eigenvalue(const Eigen::Matrix<double, D, D>& B) {
     const double diff = B(0, 0) - B(1, 1);
     return 0.5 * tr - std::sqrt(0.25 * diff * diff + B(0, 1) * B(0, 1));
   } else {
-    Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, D, D>> es(B, Eigen::EigenvaluesOnly);
+    // The closed form (Eigen's computeDirect, trigonometric): λ only meets the thresholds of
+    // solver_internal.hpp, and the iterative solver cost 8 % of a 3D step.
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, D, D>> es;
+    es.computeDirect(B, Eigen::EigenvaluesOnly);
     return es.eigenvalues()(0);
   }
 }
@@ -105,48 +109,65 @@ void Solver<D>::density_gradient_gather(const std::uint32_t* qs, std::size_t nq)
   const std::uint32_t* GJ = gl_j_.data();
   const std::uint32_t* GO = gl_off_.data();
   const std::uint32_t* FI = fluid_idx_.data();
-  // Each particle's own sums, over its list in order: the same bits for any thread count, and
-  // for any split of the fluid into parts (qs: positions in fluid_idx_; null: all of them).
+  // Each particle's own sums, over its list four pairs at a time (physics/lanes.hpp): the same
+  // bits for any thread count, and for any split of the fluid into parts (qs: positions in
+  // fluid_idx_; null: all of them).
+  using lanes::vd;
+  using lanes::vm;
+  constexpr int W = lanes::W;
 #pragma omp parallel for schedule(dynamic, 64)
   for (std::size_t k = 0; k < nq; ++k) {
     const std::size_t q = qs ? qs[k] : k;
     const std::uint32_t i = FI[q];
-    double ai[NA] = {};
-    double xi[D];
-    for (int a = 0; a < D; ++a) xi[a] = X[a][i];
-    const double rho_i = R[i];
-    for (std::uint32_t m = GO[q]; m < GO[q + 1]; ++m) {
-      const std::uint32_t j = GJ[m];
-      double r[D];  // r_ij
-      double r2 = 0;
+    vd ai[NA];
+    for (int c = 0; c < NA; ++c) ai[c] = lanes::splat(0);
+    vd xi[D];
+    for (int a = 0; a < D; ++a) xi[a] = lanes::splat(X[a][i]);
+    const vd rho_i = lanes::splat(R[i]);
+    // One block of W pairs: jj their indices, valid the lanes that are pairs of the list.
+    auto block = [&](const std::uint32_t* jj, vm valid, double* nr_out, int count) {
+      vd r[D];  // r_ij
+      vd r2 = lanes::splat(0);
       for (int a = 0; a < D; ++a) {
-        r[a] = xi[a] - X[a][j];
+        r[a] = xi[a] - lanes::gather(X[a], jj);
         r2 += r[a] * r[a];
       }
-      if (r2 >= s2) {
-        NR[m] = -1;
-        continue;
-      }
-      const double rr = std::sqrt(r2);
-      NR[m] = rr;
-      const double F = K.grad_factor(rr);
-      const double V_j = Vol[j];
-      const double w = terms::renormalisation_weight(F, V_j);
-      const double drho = R[j] - rho_i;  // G_i += drho F V_j r_ij
-      const double f = F * V_j;
+      const vm in = valid & (r2 < s2);
+      const vd rr = lanes::sqrt(r2);
+      const vd nr = lanes::select(in, rr, lanes::splat(-1));
+      for (int l = 0; l < count; ++l) nr_out[l] = nr[l];
+      if (!lanes::any(in)) return;
+      const vd F = lanes::select(in, lanes::grad_factor(K, rr), lanes::splat(0));
+      const vd V_j = lanes::gather(Vol, jj);
+      const vd w = terms::renormalisation_weight(F, V_j);
+      const vd drho = lanes::gather(R, jj) - rho_i;  // G_i += drho F V_j r_ij
+      const vd f = F * V_j;
       int c = 0;
       for (int a = 0; a < D; ++a)
-        for (int b = a; b < D; ++b, ++c) {
-          const double rab = r[a] * r[b];
-          ai[c] += w * rab;
-        }
+        for (int b = a; b < D; ++b, ++c) ai[c] += w * (r[a] * r[b]);
       for (int a = 0; a < D; ++a) {
         ai[NB + a] += drho * f * r[a];
         ai[NB + D + a] += f * r[a];
       }
+    };
+    const std::uint32_t b = GO[q], e = GO[q + 1];
+    std::uint32_t m = b;
+    const vm all = {-1, -1, -1, -1};
+    for (; m + W <= e; m += W) block(GJ + m, all, NR + m, W);
+    if (m < e) {
+      const int count = static_cast<int>(e - m);
+      std::uint32_t jj[W];
+      vm valid = {0, 0, 0, 0};
+      for (int l = 0; l < W; ++l) {
+        jj[l] = l < count ? GJ[m + l] : i;
+        valid[l] = l < count ? -1 : 0;
+      }
+      block(jj, valid, NR + m, count);
     }
+    double sums[NA];
+    for (int c = 0; c < NA; ++c) sums[c] = lanes::sum(ai[c]);
     double g[D], nrm[D];
-    finish_gradient<D>(ai, lambda_[i], g, nrm);
+    finish_gradient<D>(sums, lambda_[i], g, nrm);
     for (int a = 0; a < D; ++a) {
       grad_[a][i] = g[a];
       normal_[a][i] = nrm[a];
@@ -287,68 +308,86 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
   const double* P = pres_.data();
   const double* Lam = lambda_.data();
   // Accumulators: pressure term (before 1/ρ), viscous term, shifting ∇C, divergence (before ρ),
-  // δ diffusion (before δ h c), near-surface flag.
-  constexpr int NF = 3 * D + 3;
-  constexpr int AP = 0, AV = D, SH = 2 * D, DIV = 3 * D, DIF = 3 * D + 1, NEAR = 3 * D + 2;
+  // δ diffusion (before δ h c); the near-surface flag apart.
+  constexpr int NF = 3 * D + 2;
+  constexpr int AP = 0, AV = D, SH = 2 * D, DIV = 3 * D, DIF = 3 * D + 1;
   const std::uint32_t* GJ = gl_j_.data();
   const double* NR = nbr_r_.data();
   const std::uint32_t* GO = gl_off_.data();
   const std::uint32_t* FI = fluid_idx_.data();
   // qs: positions in fluid_idx_ (null: all of them); max_a2 takes the largest |a|² of the part.
+  // Four pairs at a time (physics/lanes.hpp); a pair beyond the support now (-1) is masked out.
+  using lanes::vd;
+  using lanes::vm;
+  constexpr int W = lanes::W;
   double max_acc = max_a2;
 #pragma omp parallel for schedule(dynamic, 64) reduction(max : max_acc)
   for (std::size_t k = 0; k < nq; ++k) {
     const std::size_t q = qs ? qs[k] : k;
     const std::uint32_t i = FI[q];
-    double ai[NF] = {};
-    double xi[D], ui[D], gi[D];
+    vd ai[NF];
+    for (int c = 0; c < NF; ++c) ai[c] = lanes::splat(0);
+    vm near = {0, 0, 0, 0};
+    vd xi[D], ui[D], gi[D];
     for (int a = 0; a < D; ++a) {
-      xi[a] = X[a][i];
-      ui[a] = U[a][i];
-      gi[a] = Gr[a][i];
+      xi[a] = lanes::splat(X[a][i]);
+      ui[a] = lanes::splat(U[a][i]);
+      gi[a] = lanes::splat(Gr[a][i]);
     }
-    const double rho_i = R[i], p_i = P[i];
-    for (std::uint32_t m = GO[q]; m < GO[q + 1]; ++m) {
-      const double rr = NR[m];
-      if (rr < 0) continue;  // beyond the support now
-      const std::uint32_t j = GJ[m];
-      double r[D];  // r_ij
-      for (int a = 0; a < D; ++a) r[a] = xi[a] - X[a][j];
-      const double r2 = rr * rr;
-      const double F = K.grad_factor(rr);
-      const double V_j = Vol[j];
-      double ur = 0;  // u_ij · r_ij
-      for (int a = 0; a < D; ++a) ur += (ui[a] - U[a][j]) * r[a];
-      const double cp = terms::pressure(p_i, P[j], F, V_j);
-      const double cv = terms::viscosity(alpha_h_c, ur, r2, eps_h2, F, V_j);
+    const vd rho_i = lanes::splat(R[i]), p_i = lanes::splat(P[i]);
+    auto block = [&](const std::uint32_t* jj, vd rr) {
+      const vm in = rr >= 0.0;
+      if (!lanes::any(in)) return;
+      vd r[D];  // r_ij
+      for (int a = 0; a < D; ++a) r[a] = xi[a] - lanes::gather(X[a], jj);
+      const vd r2 = rr * rr;
+      const vd F = lanes::select(in, lanes::grad_factor(K, rr), lanes::splat(0));
+      const vd V_j = lanes::gather(Vol, jj);
+      vd ur = lanes::splat(0);  // u_ij · r_ij
+      for (int a = 0; a < D; ++a) ur += (ui[a] - lanes::gather(U[a], jj)) * r[a];
+      const vd cp = terms::pressure(p_i, lanes::gather(P, jj), F, V_j);
+      const vd cv = terms::viscosity(alpha_h_c, ur, r2, eps_h2, F, V_j);
       ai[DIV] += terms::divergence(ur, F, V_j);
       if constexpr (Delta) {
-        double gr = 0;
-        for (int a = 0; a < D; ++a) gr += (gi[a] + Gr[a][j]) * r[a];
-        ai[DIF] += terms::density_diffusion(rho_i, R[j], gr, F, V_j);
+        vd gr = lanes::splat(0);
+        for (int a = 0; a < D; ++a) gr += (gi[a] + lanes::gather(Gr[a], jj)) * r[a];
+        ai[DIF] += terms::density_diffusion(rho_i, lanes::gather(R, jj), gr, F, V_j);
       }
-      double cs = 0;
+      vd cs = lanes::splat(0);
       if constexpr (Shift) {
-        const double W = K.value(rr);
-        cs = terms::shifting(W, inv_W_dx, F, V_j);
-        if (Lam[j] < surface_lambda) ai[NEAR] = 1;
+        const vd Wv = lanes::value(K, rr);
+        cs = terms::shifting(Wv, inv_W_dx, F, V_j);
+        near |= in & (lanes::gather(Lam, jj) < surface_lambda);
       }
       for (int a = 0; a < D; ++a) {
         ai[AP + a] += cp * r[a];
         ai[AV + a] += cv * r[a];
         if constexpr (Shift) ai[SH + a] += cs * r[a];
       }
+    };
+    const std::uint32_t b = GO[q], e = GO[q + 1];
+    std::uint32_t m = b;
+    for (; m + W <= e; m += W) block(GJ + m, lanes::load(NR + m));
+    if (m < e) {
+      const auto count = static_cast<int>(e - m);
+      std::uint32_t jj[W];
+      vd rr = lanes::splat(-1);
+      for (int l = 0; l < W; ++l) {
+        jj[l] = l < count ? GJ[m + l] : i;
+        if (l < count) rr[l] = NR[m + l];
+      }
+      block(jj, rr);
     }
     double a2 = 0;
     for (int a = 0; a < D; ++a) {
-      const double acc = ai[AP + a] / rho_i + ai[AV + a] + p_.gravity[a];
+      const double acc = lanes::sum(ai[AP + a]) / R[i] + lanes::sum(ai[AV + a]) + p_.gravity[a];
       acc_[a][i] = acc;
       a2 += acc * acc;
-      if constexpr (Shift) shift_[a][i] = ai[SH + a];
+      if constexpr (Shift) shift_[a][i] = lanes::sum(ai[SH + a]);
     }
-    if constexpr (Shift) near_surface_[i] = ai[NEAR] != 0;
+    if constexpr (Shift) near_surface_[i] = lanes::any(near);
     max_acc = std::max(max_acc, a2);
-    drho_[i] = rho_i * ai[DIV] + (Delta ? delta_h_c * ai[DIF] : 0.0);
+    drho_[i] = R[i] * lanes::sum(ai[DIV]) + (Delta ? delta_h_c * lanes::sum(ai[DIF]) : 0.0);
   }
   max_a2 = max_acc;
 }

@@ -13,6 +13,7 @@
 #include <Eigen/Dense>
 #include <omp.h>
 
+#include "physics/lanes.hpp"
 #include "physics/pair_terms.hpp"
 #include "physics/solver_internal.hpp"
 
@@ -81,20 +82,26 @@ void Solver<D>::ghost_pass() {
   else ghost_pass_solids();
 }
 
-// The tank's walls alone: this function is the ghost pass as it was before solids existed, kept
-// apart, word for word and out of line, so a case without solids gives the same bits as before
-// (with -march=native, GCC's FMA contraction depends on the code around an expression: a version
-// of this loop with a solid branch in it changed the 2D dam break's results in the 9th digit after
-// 400 steps). ghost_pass_solids is the same interpolation with the solids' wall conditions.
+// The tank's walls alone (cases without solids, the gather form): each active ghost's node
+// interpolated from its own list, four neighbours at a time. ghost_pass_solids is the same
+// interpolation with the solids' wall conditions, in the scatter form's scalar order.
 template <int D>
 void Solver<D>::ghost_pass_tank(const std::uint32_t* qs, std::size_t nq) {
   const Kernel<D> K = kernel_;  // a local copy: stores through array pointers cannot alias it
   using Mat = Eigen::Matrix<double, D + 1, D + 1>;
-  using Vec = Eigen::Matrix<double, D + 1, 1>;
   const double s2 = kernel_.support * kernel_.support;
   const double inv_h = 1.0 / p_.h;
   const double c2 = p_.c0 * p_.c0;
   const double* M = mass_.data();
+  const double* Rho = rho_.data();
+  std::array<const double*, D> X, U;
+  for (int a = 0; a < D; ++a) {
+    X[a] = x_[a].data();
+    U[a] = u_[a].data();
+  }
+  using lanes::vd;
+  using lanes::vm;
+  constexpr int W = lanes::W;
   // Each active ghost from its own node's list: the same bits for any thread count, and for any
   // split of the active ghosts into parts (qs: positions in ghost_active_; null: all of them).
 #pragma omp parallel for schedule(dynamic, 32)
@@ -102,38 +109,74 @@ void Solver<D>::ghost_pass_tank(const std::uint32_t* qs, std::size_t nq) {
     const std::size_t q = qs ? qs[k] : k;
     const std::uint32_t g = ghost_active_[q];
     const GhostNode<D>& gn = ghosts_[static_cast<std::size_t>(ghost_ref_[g])];
-    // A = Σ w d dᵀ, F = Σ w d [ρ, u]ᵀ (one column per field), d = (1, (x_j - node)/h).
-    Mat A = Mat::Zero();
-    Mat F = Mat::Zero();
-    double lo[D + 1], hi[D + 1];  // range of each field over the node's neighbours
-    for (int c = 0; c <= D; ++c) {
-      lo[c] = std::numeric_limits<double>::infinity();
-      hi[c] = -std::numeric_limits<double>::infinity();
+    // A = Σ w d dᵀ, F = Σ w d [ρ, u]ᵀ (one column per field), d = (1, (x_j - node)/h), summed
+    // four neighbours at a time (physics/lanes.hpp): A's upper triangle, F, and the range of each
+    // field over the node's neighbours.
+    constexpr int E = D + 1, NA = E * (E + 1) / 2;
+    vd Al[NA], Fl[E * E], lo[E], hi[E];
+    for (int c = 0; c < NA; ++c) Al[c] = lanes::splat(0);
+    for (int c = 0; c < E * E; ++c) Fl[c] = lanes::splat(0);
+    for (int c = 0; c < E; ++c) {
+      lo[c] = lanes::splat(std::numeric_limits<double>::infinity());
+      hi[c] = lanes::splat(-std::numeric_limits<double>::infinity());
     }
-    int count = 0;
-    for (std::uint32_t m = gnode_off_[q]; m < gnode_off_[q + 1]; ++m) {
-      const std::uint32_t j = gnode_j_[m];
-      Vec d;
-      d(0) = 1;
-      double r2 = 0;
+    vd counted = lanes::splat(0);
+    auto block = [&](const std::uint32_t* jj, vm valid) {
+      vd d[E];
+      d[0] = lanes::splat(1);
+      vd r2 = lanes::splat(0);
       for (int a = 0; a < D; ++a) {
-        const double da = x_[a][j] - gn.node[a];
+        const vd da = lanes::gather(X[a], jj) - gn.node[a];
         r2 += da * da;
-        d(a + 1) = da * inv_h;
+        d[a + 1] = da * inv_h;
       }
-      if (r2 >= s2) continue;
-      const double w = K.value(std::sqrt(r2)) * M[j] / rho_[j];
-      Vec f;
-      f(0) = rho_[j];
-      for (int a = 0; a < D; ++a) f(a + 1) = u_[a][j];
-      for (int c = 0; c <= D; ++c) {
-        lo[c] = std::min(lo[c], f(c));
-        hi[c] = std::max(hi[c], f(c));
+      const vm in = valid & (r2 < s2);
+      if (!lanes::any(in)) return;
+      const vd rho_j = lanes::gather(Rho, jj);
+      const vd w = lanes::select(in, lanes::value(K, lanes::sqrt(r2)) * lanes::gather(M, jj) / rho_j, lanes::splat(0));
+      vd f[E];
+      f[0] = rho_j;
+      for (int a = 0; a < D; ++a) f[a + 1] = lanes::gather(U[a], jj);
+      for (int c = 0; c < E; ++c) {
+        lo[c] = lanes::select(in & (f[c] < lo[c]), f[c], lo[c]);
+        hi[c] = lanes::select(in & (f[c] > hi[c]), f[c], hi[c]);
       }
-      A.noalias() += w * d * d.transpose();
-      F.noalias() += (w * d) * f.transpose();
-      ++count;
+      int c = 0;
+      for (int a = 0; a < E; ++a) {
+        const vd wd = w * d[a];
+        for (int b = a; b < E; ++b, ++c) Al[c] += wd * d[b];
+        for (int b = 0; b < E; ++b) Fl[a * E + b] += wd * f[b];
+      }
+      counted += lanes::select(in, lanes::splat(1), lanes::splat(0));
+    };
+    const std::uint32_t b = gnode_off_[q], e = gnode_off_[q + 1];
+    std::uint32_t m = b;
+    const vm all = {-1, -1, -1, -1};
+    for (; m + W <= e; m += W) block(gnode_j_.data() + m, all);
+    if (m < e) {
+      std::uint32_t jj[W];
+      vm valid = {0, 0, 0, 0};
+      for (int l = 0; l < W; ++l) {
+        const bool here = m + static_cast<std::uint32_t>(l) < e;
+        jj[l] = here ? gnode_j_[m + static_cast<std::uint32_t>(l)] : gnode_j_[b];
+        valid[l] = here ? -1 : 0;
+      }
+      block(jj, valid);
     }
+    Mat A, F;
+    double lo_s[E], hi_s[E];
+    {
+      int c = 0;
+      for (int a = 0; a < E; ++a) {
+        for (int b2 = a; b2 < E; ++b2, ++c) A(a, b2) = A(b2, a) = lanes::sum(Al[c]);
+        for (int b2 = 0; b2 < E; ++b2) F(a, b2) = lanes::sum(Fl[a * E + b2]);
+        lo_s[a] = std::min(std::min(lo[a][0], lo[a][1]), std::min(lo[a][2], lo[a][3]));
+        hi_s[a] = std::max(std::max(hi[a][0], hi[a][1]), std::max(hi[a][2], hi[a][3]));
+      }
+    }
+    const int count = static_cast<int>(lanes::sum(counted));
+    const double* lo_v = lo_s;
+    const double* hi_v = hi_s;
     double rho_n = p_.rho0;
     std::array<double, D> u_n{}, grad_n{};
     if (count > 0) {
@@ -148,11 +191,11 @@ void Solver<D>::ghost_pass_tank(const std::uint32_t* qs, std::size_t nq) {
       if (count > D + 2 && ldlt.info() == Eigen::Success && ldlt.rcond() > 1e-4) {
         const Mat C = ldlt.solve(F);  // column c: value and scaled gradient of field c
         const double tol = 1e-9 * p_.rho0;
-        if (C(0, 0) >= lo[0] - tol && C(0, 0) <= hi[0] + tol) {
+        if (C(0, 0) >= lo_v[0] - tol && C(0, 0) <= hi_v[0] + tol) {
           rho_n = C(0, 0);
           for (int a = 0; a < D; ++a) grad_n[a] = C(a + 1, 0) * inv_h;
         }
-        for (int a = 0; a < D; ++a) u_n[a] = std::clamp(C(0, a + 1), lo[a + 1], hi[a + 1]);
+        for (int a = 0; a < D; ++a) u_n[a] = std::clamp(C(0, a + 1), lo_v[a + 1], hi_v[a + 1]);
       }
     }
     // Pressure: the node's value plus the hydrostatic increment to the ghost (Marrone 2011),

@@ -75,10 +75,10 @@ TEST(PairTerms, SignsAndSymmetry) {
   const double uij_dot_rij = -0.5;  // approaching
   EXPECT_GT(sph::terms::divergence(uij_dot_rij, F, V), 0.0);
   EXPECT_GT(sph::terms::viscosity(1.0, uij_dot_rij, 1e-4, 1e-6, F, V), 0.0);  // along +r_ij: away from j
-  EXPECT_GT(sph::terms::pressure(100, 100, F, V), 0.0);
-  EXPECT_LT(sph::terms::density_diffusion(1001, 999, 0.0, F, V), 0.0);  // i denser: i loses
-  EXPECT_GT(sph::terms::density_diffusion(999, 1001, 0.0, F, V), 0.0);
-  EXPECT_EQ(sph::terms::density_diffusion(1000, 1000, 0.0, F, V), 0.0);
+  EXPECT_GT(sph::terms::pressure(100.0, 100.0, F, V), 0.0);
+  EXPECT_LT(sph::terms::density_diffusion(1001.0, 999.0, 0.0, F, V), 0.0);  // i denser: i loses
+  EXPECT_GT(sph::terms::density_diffusion(999.0, 1001.0, 0.0, F, V), 0.0);
+  EXPECT_EQ(sph::terms::density_diffusion(1000.0, 1000.0, 0.0, F, V), 0.0);
 
   // The values, against the formulae of the seed's §2 written out by hand (F = (dW/dr)/r < 0).
   const double p_i = 250.0, p_j = -40.0, rho_i = 1003.0, rho_j = 998.5, r2 = 4e-4, eps_h2 = 1e-6;

@@ -1,0 +1,74 @@
+// Four pairs at once in the gather passes (issue 15): GCC vector extensions, which -march=native
+// lowers to AVX2/AVX-512VL instructions and any other target to scalar code. In a particle's list
+// [b, e), lane l sums the pairs m = b + 4k + l, and the four lanes are added as (0 + 1) + (2 + 3)
+// at the end; a short last block pads with the particle itself, masked out. The order is set by
+// the list alone, not by where it lies in memory, so any thread count and any decomposition
+// gives the same bits.
+#pragma once
+
+#include <cstdint>
+#include <cstring>
+#include <cmath>
+
+#include "core/kernel.hpp"
+
+#if defined(__AVX__)
+#include <immintrin.h>
+#endif
+
+namespace sph::lanes {
+
+constexpr int W = 4;
+using vd = double __attribute__((vector_size(W * sizeof(double))));
+using vm = std::int64_t __attribute__((vector_size(W * sizeof(double))));  // lane masks: -1 or 0
+
+inline vd splat(double x) { return vd{x, x, x, x}; }
+inline vd gather(const double* p, const std::uint32_t* j) { return vd{p[j[0]], p[j[1]], p[j[2]], p[j[3]]}; }
+inline vd load(const double* p) {
+  vd v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+inline vd sqrt(vd x) {
+  // Correctly rounded per lane, as std::sqrt (which, for errno, GCC keeps scalar with a branch).
+#if defined(__AVX__)
+  return reinterpret_cast<vd>(_mm256_sqrt_pd(reinterpret_cast<__m256d>(x)));
+#else
+  return vd{std::sqrt(x[0]), std::sqrt(x[1]), std::sqrt(x[2]), std::sqrt(x[3])};
+#endif
+}
+inline vd select(vm mask, vd a, vd b) { return mask ? a : b; }
+inline double sum(vd v) { return (v[0] + v[1]) + (v[2] + v[3]); }
+inline bool any(vm m) { return (m[0] | m[1] | m[2] | m[3]) != 0; }
+
+// Kernel<D>::value and grad_factor, four at once (the same formulae; zero beyond the support).
+template <int D>
+inline vd value(const Kernel<D>& K, vd r) {
+  const vd q = r * K.inv_h;
+  const vm inside = q < 2.0;
+  if (K.kind == KernelKind::wendland_c2) {
+    const vd t = 1.0 - 0.5 * q;
+    const vd t2 = t * t;
+    return select(inside, K.norm * t2 * t2 * (2.0 * q + 1.0), splat(0));
+  }
+  const vd t = 2.0 - q;
+  const vd outer = K.norm * 0.25 * t * t * t;
+  const vd inner = K.norm * (1.0 - 1.5 * q * q + 0.75 * q * q * q);
+  return select(inside, select(q < 1.0, inner, outer), splat(0));
+}
+
+template <int D>
+inline vd grad_factor(const Kernel<D>& K, vd r) {
+  const vd q = r * K.inv_h;
+  const vm inside = q < 2.0;
+  if (K.kind == KernelKind::wendland_c2) {
+    const vd t = 1.0 - 0.5 * q;
+    return select(inside, -5.0 * K.norm * K.inv_h * K.inv_h * t * t * t, splat(0));
+  }
+  const vd t = 2.0 - q;
+  const vd outer = -0.75 * K.norm * K.inv_h * t * t / r;
+  const vd inner = K.norm * K.inv_h * K.inv_h * (-3.0 + 2.25 * q);
+  return select(inside, select(q < 1.0, inner, outer), splat(0));
+}
+
+}  // namespace sph::lanes
