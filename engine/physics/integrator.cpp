@@ -58,10 +58,10 @@ double Solver<D>::step() {
   for (std::size_t q = 0; q < nf; ++q) {
     const std::uint32_t i = FI[q];
     for (int a = 0; a < D; ++a) {
-      x0_[a][i] = x_[a][i];
-      u0_[a][i] = u_[a][i];
+      x0_[a][q] = x_[a][i];
+      u0_[a][q] = u_[a][i];
     }
-    rho0_[i] = rho_[i];
+    rho0_[q] = rho_[i];
   }
   const double c2 = p_.c0 * p_.c0;
 
@@ -80,9 +80,9 @@ double Solver<D>::step() {
       const std::uint32_t i = FI[q];
       double d2 = 0;  // |x^{n+1/2} - x at the build|²
       for (int a = 0; a < D; ++a) {
-        const double dxa = 0.5 * dt * u0_[a][i];
-        x_[a][i] = x0_[a][i] + dxa;
-        u_[a][i] = u0_[a][i] + 0.5 * dt * acc_[a][i];
+        const double dxa = 0.5 * dt * u0_[a][q];
+        x_[a][i] = x0_[a][q] + dxa;
+        u_[a][i] = u0_[a][q] + 0.5 * dt * acc_[a][q];
         const double e = x_[a][i] - x_build_[a][q];
         d2 += e * e;
       }
@@ -90,7 +90,7 @@ double Solver<D>::step() {
         d2_mine = d2;
         q_mine = q;
       }
-      rho_[i] = rho0_[i] + 0.5 * dt * drho_[i];
+      rho_[i] = rho0_[q] + 0.5 * dt * drho_[q];
       pres_[i] = terms::pressure_from_density(rho_[i], p_.rho0, c2);
     }
 #pragma omp critical
@@ -121,11 +121,11 @@ double Solver<D>::step() {
   for (std::size_t q = 0; q < nf; ++q) {
     const std::uint32_t i = FI[q];
     for (int a = 0; a < D; ++a) {
-      const double uh = u0_[a][i] + 0.5 * dt * acc_[a][i];
-      x_[a][i] = x0_[a][i] + dt * uh;
-      u_[a][i] = u0_[a][i] + dt * acc_[a][i];
+      const double uh = u0_[a][q] + 0.5 * dt * acc_[a][q];
+      x_[a][i] = x0_[a][q] + dt * uh;
+      u_[a][i] = u0_[a][q] + dt * acc_[a][q];
     }
-    rho_[i] = rho0_[i] + dt * drho_[i];
+    rho_[i] = rho0_[q] + dt * drho_[q];
     pres_[i] = terms::pressure_from_density(rho_[i], p_.rho0, c2);
     if (p_.shifting) {
       // Shifting δr = -A h |u| dt ∇C (Lind et al. 2012; Khayyer, Gotoh & Shimizu 2017, with the
@@ -140,11 +140,11 @@ double Solver<D>::step() {
       for (int a = 0; a < D; ++a) speed2 += u_[a][i] * u_[a][i];
       const double coef = shift_coef * std::sqrt(speed2);
       for (int a = 0; a < D; ++a) {
-        s[a] = coef * shift_[a][i];
-        sn += s[a] * normal_[a][i];
+        s[a] = coef * shift_[a][q];
+        sn += s[a] * normal_[a][q];
       }
-      if (lam < surface_lambda || near_surface_[i])
-        for (int a = 0; a < D; ++a) s[a] -= sn * normal_[a][i];
+      if (lam < surface_lambda || near_surface_[q])
+        for (int a = 0; a < D; ++a) s[a] -= sn * normal_[a][q];
       double s2 = 0;
       for (int a = 0; a < D; ++a) s2 += s[a] * s[a];
       const double scale = s2 > shift_max * shift_max ? shift_max / std::sqrt(s2) : 1.0;

@@ -84,18 +84,23 @@ void Solver<D>::sort_particles() {
       fluid_idx_.push_back(static_cast<std::uint32_t>(i));
     }
   }
+  // The integrator's and the passes' own fields (x0, u0, rates, normal, shifting) exist for the
+  // owned fluid only, by position q in fluid_idx_: ghosts and halo copies (about as many as the
+  // fluid in 3D) do not carry them (issue 15, memory). The density gradient and λ are read at
+  // every neighbour, so they stay per local particle.
+  const std::size_t nf = fluid_idx_.size();
   for (int a = 0; a < D; ++a) {
-    x0_[a].resize(n);
-    u0_[a].resize(n);
-    acc_[a].assign(n, 0.0);
+    x0_[a].resize(nf);
+    u0_[a].resize(nf);
+    acc_[a].assign(nf, 0.0);
     grad_[a].assign(n, 0.0);
-    normal_[a].assign(n, 0.0);
-    shift_[a].assign(n, 0.0);
+    normal_[a].assign(nf, 0.0);
+    shift_[a].assign(nf, 0.0);
   }
-  rho0_.resize(n);
-  drho_.assign(n, 0.0);
+  rho0_.resize(nf);
+  drho_.assign(nf, 0.0);
   lambda_.assign(n, 1.0);
-  near_surface_.assign(n, 0);
+  near_surface_.assign(nf, 0);
   rows_ = cells_.lattice.row_offsets();
   if (!solids_.empty()) index_solid_ghosts();
 

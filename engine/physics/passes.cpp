@@ -102,10 +102,6 @@ void Solver<D>::density_gradient_gather(const std::uint32_t* qs, std::size_t nq)
   std::array<const double*, D> X;
   for (int a = 0; a < D; ++a) X[a] = x_[a].data();
   const double* R = rho_.data();
-  // The distance of each pair within the support is kept for the force pass (-1 for a pair of
-  // the list beyond it), beside the list.
-  nbr_r_.resize(gl_j_.size());
-  double* NR = nbr_r_.data();
   const std::uint32_t* GJ = gl_j_.data();
   const std::uint32_t* GO = gl_off_.data();
   const std::uint32_t* FI = fluid_idx_.data();
@@ -125,7 +121,7 @@ void Solver<D>::density_gradient_gather(const std::uint32_t* qs, std::size_t nq)
     for (int a = 0; a < D; ++a) xi[a] = lanes::splat(X[a][i]);
     const vd rho_i = lanes::splat(R[i]);
     // One block of W pairs: jj their indices, valid the lanes that are pairs of the list.
-    auto block = [&](const std::uint32_t* jj, vm valid, double* nr_out, int count) {
+    auto block = [&](const std::uint32_t* jj, vm valid) {
       vd r[D];  // r_ij
       vd r2 = lanes::splat(0);
       for (int a = 0; a < D; ++a) {
@@ -133,11 +129,8 @@ void Solver<D>::density_gradient_gather(const std::uint32_t* qs, std::size_t nq)
         r2 += r[a] * r[a];
       }
       const vm in = valid & (r2 < s2);
-      const vd rr = lanes::sqrt(r2);
-      const vd nr = lanes::select(in, rr, lanes::splat(-1));
-      for (int l = 0; l < count; ++l) nr_out[l] = nr[l];
       if (!lanes::any(in)) return;
-      const vd F = lanes::select(in, lanes::grad_factor(K, rr), lanes::splat(0));
+      const vd F = lanes::select(in, lanes::grad_factor(K, lanes::sqrt(r2)), lanes::splat(0));
       const vd V_j = lanes::gather(Vol, jj);
       const vd w = terms::renormalisation_weight(F, V_j);
       const vd drho = lanes::gather(R, jj) - rho_i;  // G_i += drho F V_j r_ij
@@ -153,7 +146,7 @@ void Solver<D>::density_gradient_gather(const std::uint32_t* qs, std::size_t nq)
     const std::uint32_t b = GO[q], e = GO[q + 1];
     std::uint32_t m = b;
     const vm all = {-1, -1, -1, -1};
-    for (; m + W <= e; m += W) block(GJ + m, all, NR + m, W);
+    for (; m + W <= e; m += W) block(GJ + m, all);
     if (m < e) {
       const int count = static_cast<int>(e - m);
       std::uint32_t jj[W];
@@ -162,7 +155,7 @@ void Solver<D>::density_gradient_gather(const std::uint32_t* qs, std::size_t nq)
         jj[l] = l < count ? GJ[m + l] : i;
         valid[l] = l < count ? -1 : 0;
       }
-      block(jj, valid, NR + m, count);
+      block(jj, valid);
     }
     double sums[NA];
     for (int c = 0; c < NA; ++c) sums[c] = lanes::sum(ai[c]);
@@ -170,7 +163,7 @@ void Solver<D>::density_gradient_gather(const std::uint32_t* qs, std::size_t nq)
     finish_gradient<D>(sums, lambda_[i], g, nrm);
     for (int a = 0; a < D; ++a) {
       grad_[a][i] = g[a];
-      normal_[a][i] = nrm[a];
+      normal_[a][q] = nrm[a];
     }
   }
 }
@@ -243,7 +236,8 @@ void Solver<D>::density_gradient_scatter() {
     nbr_off_[k + 1] = count;
     for (int c = 0; c < NA; ++c) A[k * NA + c] = ak[c];
   }
-  for (const std::uint32_t i : fluid_idx_) {
+  for (std::size_t q = 0; q < fluid_idx_.size(); ++q) {
+    const std::uint32_t i = fluid_idx_[q];
     const double* ai = &A[static_cast<std::size_t>(i) * NA];
     Mat Bm;
     int c = 0;
@@ -267,7 +261,7 @@ void Solver<D>::density_gradient_scatter() {
     if (nn > 0) nrm /= nn;
     for (int a = 0; a < D; ++a) {
       grad_[a][i] = g(a);
-      normal_[a][i] = nrm(a);
+      normal_[a][q] = nrm(a);
     }
   }
 }
@@ -293,6 +287,7 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
   // density-gradient pass's list of them), in its list's order, alone: any thread count gives
   // the same bits. Each term is the scatter form's k-side term of the pair (i, j).
   const Kernel<D> K = kernel_;
+  const double s2 = K.support * K.support;
   const double* Vol = volume_.data();
   const double alpha_h_c = p_.alpha * p_.h * p_.c0;
   const double eps_h2 = visc_eps * p_.h * p_.h;
@@ -312,11 +307,12 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
   constexpr int NF = 3 * D + 2;
   constexpr int AP = 0, AV = D, SH = 2 * D, DIV = 3 * D, DIF = 3 * D + 1;
   const std::uint32_t* GJ = gl_j_.data();
-  const double* NR = nbr_r_.data();
   const std::uint32_t* GO = gl_off_.data();
   const std::uint32_t* FI = fluid_idx_.data();
   // qs: positions in fluid_idx_ (null: all of them); max_a2 takes the largest |a|² of the part.
-  // Four pairs at a time (physics/lanes.hpp); a pair beyond the support now (-1) is masked out.
+  // Four pairs at a time (physics/lanes.hpp). The distances are computed again, as the density
+  // gradient pass computed them (kept, they cost 8 bytes a pair: 1.2 kB per fluid particle in 3D);
+  // a pair of the list beyond the support is masked out.
   using lanes::vd;
   using lanes::vm;
   constexpr int W = lanes::W;
@@ -335,12 +331,16 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
       gi[a] = lanes::splat(Gr[a][i]);
     }
     const vd rho_i = lanes::splat(R[i]), p_i = lanes::splat(P[i]);
-    auto block = [&](const std::uint32_t* jj, vd rr) {
-      const vm in = rr >= 0.0;
-      if (!lanes::any(in)) return;
+    auto block = [&](const std::uint32_t* jj, vm valid) {
       vd r[D];  // r_ij
-      for (int a = 0; a < D; ++a) r[a] = xi[a] - lanes::gather(X[a], jj);
-      const vd r2 = rr * rr;
+      vd r2 = lanes::splat(0);
+      for (int a = 0; a < D; ++a) {
+        r[a] = xi[a] - lanes::gather(X[a], jj);
+        r2 += r[a] * r[a];
+      }
+      const vm in = valid & (r2 < s2);
+      if (!lanes::any(in)) return;
+      const vd rr = lanes::sqrt(r2);
       const vd F = lanes::select(in, lanes::grad_factor(K, rr), lanes::splat(0));
       const vd V_j = lanes::gather(Vol, jj);
       vd ur = lanes::splat(0);  // u_ij · r_ij
@@ -367,27 +367,28 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
     };
     const std::uint32_t b = GO[q], e = GO[q + 1];
     std::uint32_t m = b;
-    for (; m + W <= e; m += W) block(GJ + m, lanes::load(NR + m));
+    const vm all = {-1, -1, -1, -1};
+    for (; m + W <= e; m += W) block(GJ + m, all);
     if (m < e) {
       const auto count = static_cast<int>(e - m);
       std::uint32_t jj[W];
-      vd rr = lanes::splat(-1);
+      vm valid = {0, 0, 0, 0};
       for (int l = 0; l < W; ++l) {
         jj[l] = l < count ? GJ[m + l] : i;
-        if (l < count) rr[l] = NR[m + l];
+        valid[l] = l < count ? -1 : 0;
       }
-      block(jj, rr);
+      block(jj, valid);
     }
     double a2 = 0;
     for (int a = 0; a < D; ++a) {
       const double acc = lanes::sum(ai[AP + a]) / R[i] + lanes::sum(ai[AV + a]) + p_.gravity[a];
-      acc_[a][i] = acc;
+      acc_[a][q] = acc;
       a2 += acc * acc;
-      if constexpr (Shift) shift_[a][i] = lanes::sum(ai[SH + a]);
+      if constexpr (Shift) shift_[a][q] = lanes::sum(ai[SH + a]);
     }
-    if constexpr (Shift) near_surface_[i] = lanes::any(near);
+    if constexpr (Shift) near_surface_[q] = lanes::any(near);
     max_acc = std::max(max_acc, a2);
-    drho_[i] = R[i] * lanes::sum(ai[DIV]) + (Delta ? delta_h_c * lanes::sum(ai[DIF]) : 0.0);
+    drho_[q] = R[i] * lanes::sum(ai[DIV]) + (Delta ? delta_h_c * lanes::sum(ai[DIF]) : 0.0);
   }
   max_a2 = max_acc;
 }

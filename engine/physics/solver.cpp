@@ -248,14 +248,15 @@ std::optional<Instability> Solver<D>::check_stability() {
   }
   std::size_t excursions = 0;
   const double c0_2 = p_.c0 * p_.c0;
-  for (const std::uint32_t i : fluid_idx_) {
+  for (std::size_t q = 0; q < fluid_idx_.size(); ++q) {
+    const std::uint32_t i = fluid_idx_[q];
     double u2 = 0;
     for (int a = 0; a < D; ++a) u2 += u_[a][i] * u_[a][i];
     if (u2 > c0_2) consider(i, "flow faster than the speed of sound c0");
     bool finite = std::isfinite(rho_[i]);
     for (int a = 0; a < D; ++a) finite = finite && std::isfinite(x_[a][i]) && std::isfinite(u_[a][i]);
     const double dev = std::abs(rho_[i] / p_.rho0 - 1.0);
-    const bool surface = lambda_[i] < surface_lambda || near_surface_[i];
+    const bool surface = lambda_[i] < surface_lambda || near_surface_[q];
     if (!finite) consider(i, "non-finite state (NaN or Inf)");
     else if (dev > density_hard_band) consider(i, "density outside the band (0, 2] rho0");
     else if (dev > density_band && !surface) consider(i, "density outside the band [0.7, 1.3] rho0 in the bulk");

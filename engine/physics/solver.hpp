@@ -174,12 +174,12 @@ class Solver {
   const io::Box& tank() const { return tank_; }
   bool open_top() const { return open_top_; }
 
-  // Exposed for unit tests: one evaluation of the rates at the current state.
+  // Exposed for unit tests: one evaluation of the rates at the current state. The rates are per
+  // owned fluid particle, by its position q in fluid_index().
   void compute_rates(bool with_shifting);
   const std::array<std::vector<double>, D>& acceleration() const { return acc_; }
   const std::vector<double>& density_rate() const { return drho_; }
   const std::array<std::vector<double>, D>& density_gradient() const { return grad_; }
-  const std::array<std::vector<double>, D>& shifting_gradient() const { return shift_; }
   // Test hook: overwrite densities of the current (sorted) state, then run a pass.
   std::vector<double>& mutable_rho() { return rho_; }
   std::array<std::vector<double>, D>& mutable_u() { return u_; }  // likewise the velocities
@@ -293,6 +293,8 @@ class Solver {
   int wall_layers_ = 0;
 
   // per-stage work arrays (sorted storage)
+  // grad_, lambda_: per local particle; x0_ .. shift_, rho0_, drho_, near_surface_: per owned fluid
+  // particle, by its position q in fluid_idx_ (see sort_particles).
   std::array<std::vector<double>, D> x0_, u0_, acc_, grad_, normal_, shift_;
   std::vector<double> rho0_, drho_, lambda_;
   std::vector<double> volume_;  // m/ρ of every local particle, per stage
@@ -302,8 +304,7 @@ class Solver {
   std::vector<std::uint32_t> verlet_off_, verlet_j_;  // half list per step, radius support + skin
   // Gather form: the full Verlet list of owned fluid particle fluid_idx_[q] is
   // gl_j_[gl_off_[q] .. gl_off_[q+1]), every local particle within support + skin but itself, in
-  // ascending storage order (the canonical order). nbr_r_[m] is the distance of pair gl_j_[m]
-  // when the density-gradient pass found it within the support, else -1 (the force pass skips it).
+  // ascending storage order (the canonical order). Each pass finds the pairs within the support.
   std::vector<std::uint32_t> gl_off_, gl_j_;
   std::vector<std::uint8_t> need_;                   // owned fluid: its sums are wanted
   std::vector<std::uint32_t> fluid_end_;             // per cell: end of its fluid (fluid first)
@@ -320,7 +321,7 @@ class Solver {
   bool state_in_flight_ = false;           // step() began a state refresh; compute_rates ends it
   std::vector<std::array<double, D>> probes_;  // pressure gauge positions
   std::vector<double> acc_a_, acc_f_;                // pair-pass accumulators, particle-major
-  std::vector<double> nbr_r_;  // a neighbour is a free-surface particle
+  std::vector<double> nbr_r_;  // the scatter form's distances, beside nbr_j_
 
   std::vector<GhostNode<D>> ghosts_;  // by ghost gid
   std::vector<std::uint32_t> fluid_idx_, ghost_idx_, halo_ghost_idx_;  // owned fluid, owned ghosts, halo ghosts

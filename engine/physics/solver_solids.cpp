@@ -135,19 +135,20 @@ void Solver<D>::force_pass_solids() {
     for (int c = 0; c < NF; ++c) A[k * NF + c] = ak[c];
   }
   double max_acc = 0;
-  for (const std::uint32_t i : fluid_idx_) {
+  for (std::size_t q = 0; q < fluid_idx_.size(); ++q) {
+    const std::uint32_t i = fluid_idx_[q];
     const double* ai = &A[static_cast<std::size_t>(i) * NF];
     const double rho_i = R[i];
     double a2 = 0;
     for (int a = 0; a < D; ++a) {
       const double acc = ai[AP + a] / rho_i + ai[AV + a] + p_.gravity[a];
-      acc_[a][i] = acc;
+      acc_[a][q] = acc;
       a2 += acc * acc;
-      if constexpr (Shift) shift_[a][i] = ai[SH + a];
+      if constexpr (Shift) shift_[a][q] = ai[SH + a];
     }
-    if constexpr (Shift) near_surface_[i] = ai[NEAR] != 0;
+    if constexpr (Shift) near_surface_[q] = ai[NEAR] != 0;
     max_acc = std::max(max_acc, a2);
-    drho_[i] = rho_i * ai[DIV] + (Delta ? delta_h_c * ai[DIF] : 0.0);
+    drho_[q] = rho_i * ai[DIV] + (Delta ? delta_h_c * ai[DIF] : 0.0);
   }
   max_acc_ = std::sqrt(max_acc);
 }
@@ -445,7 +446,8 @@ void Solver<D>::keep_outside_solids(double dt) {
     const auto& k = kin_[s];
     const geom::Placement pl(solid_ref0_[s], k.d, k.theta);
     const io::Box b = geom::placed_bounds(sp, D, pl);
-    for (const std::uint32_t i : fluid_idx_) {
+    for (std::size_t f = 0; f < fluid_idx_.size(); ++f) {
+      const std::uint32_t i = fluid_idx_[f];
       double p[D];
       bool in_box = true;
       for (int a = 0; a < D; ++a) {
@@ -463,7 +465,7 @@ void Solver<D>::keep_outside_solids(double dt) {
         // gave (before the shift) is outside, the shift is undone and counted apart
         // (solid_shift_reverts); only what the flow itself carried inside is a crossing.
         double un_shifted[D], qu[D];
-        for (int a = 0; a < D; ++a) un_shifted[a] = x0_[a][i] + dt * (u0_[a][i] + 0.5 * dt * acc_[a][i]);
+        for (int a = 0; a < D; ++a) un_shifted[a] = x0_[a][f] + dt * (u0_[a][f] + 0.5 * dt * acc_[a][f]);
         pl.inverse_point(un_shifted, qu, D);
         if (!geom::inside_solid(sp, D, qu, geom::V3{0, 0, 0})) {
           for (int a = 0; a < D; ++a) x_[a][i] = un_shifted[a];

@@ -66,7 +66,8 @@ void check_brute_force() {
   const auto& u = s.u();
   const auto& g = s.density_gradient();
   int with_ghosts = 0;
-  for (const std::uint32_t i : s.fluid_index()) {
+  for (std::size_t q = 0; q < s.fluid_index().size(); ++q) {
+    const std::uint32_t i = s.fluid_index()[q];
     double acc[D] = {}, scale = 0, div = 0, dif = 0, dscale = 0;
     bool ghost_pair = false;
     for (std::size_t j = 0; j < s.size(); ++j) {
@@ -97,9 +98,9 @@ void check_brute_force() {
     }
     with_ghosts += ghost_pair;
     for (int a = 0; a < D; ++a)
-      EXPECT_NEAR(s.acceleration()[a][i], acc[a] + P.gravity[static_cast<std::size_t>(a)], 1e-12 * scale + 1e-12)
+      EXPECT_NEAR(s.acceleration()[a][q], acc[a] + P.gravity[static_cast<std::size_t>(a)], 1e-12 * scale + 1e-12)
           << "particle " << s.gid(i) << " axis " << a;
-    EXPECT_NEAR(s.density_rate()[i], s.rho()[i] * div + delta_h_c * dif, 1e-12 * dscale + 1e-12)
+    EXPECT_NEAR(s.density_rate()[q], s.rho()[i] * div + delta_h_c * dif, 1e-12 * dscale + 1e-12)
         << "particle " << s.gid(i);
   }
   EXPECT_GT(with_ghosts, 50);  // the walls took part
@@ -117,7 +118,8 @@ void check_momentum(double dr, double du) {
   sph::Solver<D> s(block_case(D, true));
   perturb_and_evaluate(s, dr, du, 5);
   double sum[D] = {}, scale = 0;
-  for (const std::uint32_t i : s.fluid_index()) {
+  for (std::size_t q = 0; q < s.fluid_index().size(); ++q) {
+    const std::uint32_t i = s.fluid_index()[q];
     for (std::size_t j = 0; j < s.size(); ++j) {
       if (!s.is_ghost(j)) continue;
       double r2 = 0;
@@ -125,7 +127,7 @@ void check_momentum(double dr, double du) {
       ASSERT_GE(r2, s.kernel().support * s.kernel().support) << "a wall reaches the block";
     }
     for (int a = 0; a < D; ++a) {
-      const double f = s.mass()[i] * s.acceleration()[a][i];
+      const double f = s.mass()[i] * s.acceleration()[a][q];
       sum[a] += f;
       scale += std::abs(f);
     }

@@ -56,7 +56,8 @@ void check_against_brute_force() {
   const auto& K = s.kernel();
   const double s2 = K.support * K.support;
   std::size_t checked = 0, pairs = 0;
-  for (const std::uint32_t i : s.fluid_index()) {
+  for (std::size_t q = 0; q < s.fluid_index().size(); ++q) {
+    const std::uint32_t i = s.fluid_index()[q];
     double acc[D] = {};
     for (std::size_t j = 0; j < s.size(); ++j) {
       if (j == i) continue;
@@ -74,7 +75,7 @@ void check_against_brute_force() {
     }
     for (int a = 0; a < D; ++a) {
       const double want = acc[a] / s.rho()[i];
-      EXPECT_NEAR(s.acceleration()[a][i], want, 1e-9 * (1 + std::abs(want))) << "particle " << s.gid(i) << " axis " << a;
+      EXPECT_NEAR(s.acceleration()[a][q], want, 1e-9 * (1 + std::abs(want))) << "particle " << s.gid(i) << " axis " << a;
     }
     ++checked;
   }
@@ -96,13 +97,14 @@ void check_thread_identity() {
     perturb(s);
     for (int k = 0; k < 8; ++k) s.step();
     State st;
-    for (const std::uint32_t i : s.fluid_index()) {
+    for (std::size_t q = 0; q < s.fluid_index().size(); ++q) {
+      const std::uint32_t i = s.fluid_index()[q];
       auto& v = st[s.gid(i)];
       for (int a = 0; a < D; ++a) v.push_back(s.x()[a][i]);
       for (int a = 0; a < D; ++a) v.push_back(s.u()[a][i]);
       v.push_back(s.rho()[i]);
-      for (int a = 0; a < D; ++a) v.push_back(s.acceleration()[a][i]);
-      v.push_back(s.density_rate()[i]);
+      for (int a = 0; a < D; ++a) v.push_back(s.acceleration()[a][q]);
+      v.push_back(s.density_rate()[q]);
       v.push_back(s.lambda()[i]);
     }
     return st;
