@@ -154,7 +154,10 @@ class Runner {
     }
     const double loop_s = seconds_since(t_loop);
     if (tty_) std::fprintf(stderr, "\n");
-    if (!bad && (cfg_.snapshot_interval == 0 || snapshots_.last_time() != solver_.time())) snapshots_.write(solver_);
+    if (!bad && (cfg_.snapshot_interval == 0 || snapshots_.last_time() != solver_.time())) {
+      solver_.release_scratch();  // room for the snapshot's rows
+      snapshots_.write(solver_);
+    }
     telemetry_.flush(true);
     if (rank_ == 0) gauges_.flush();
     check_output();
@@ -204,6 +207,7 @@ class Runner {
       due.next_gauge = advance(due.next_gauge, cfg_.gauge_interval, t);
     }
     if (cfg_.snapshot_interval > 0 && t >= due.next_snap - 1e-12) {
+      solver_.release_scratch();  // room for the snapshot's rows
       snapshots_.write(solver_);
       due.next_snap = advance(due.next_snap, cfg_.snapshot_interval, t);
     }

@@ -51,6 +51,7 @@ double Solver<D>::step() {
   }
   global_dt_inputs_.reset();
   global_displacement_ = 0;
+  size_scratch(false);  // after release_scratch (an output between steps)
   const std::uint32_t* FI = fluid_idx_.data();
   const std::size_t nf = fluid_idx_.size();
   // The loops over the fluid below are elementwise (one particle each): threaded, same bits.

@@ -84,23 +84,9 @@ void Solver<D>::sort_particles() {
       fluid_idx_.push_back(static_cast<std::uint32_t>(i));
     }
   }
-  // The integrator's and the passes' own fields (x0, u0, rates, normal, shifting) exist for the
-  // owned fluid only, by position q in fluid_idx_: ghosts and halo copies (about as many as the
-  // fluid in 3D) do not carry them (issue 15, memory). The density gradient and λ are read at
-  // every neighbour, so they stay per local particle.
-  const std::size_t nf = fluid_idx_.size();
-  for (int a = 0; a < D; ++a) {
-    x0_[a].resize(nf);
-    u0_[a].resize(nf);
-    acc_[a].assign(nf, 0.0);
-    grad_[a].assign(n, 0.0);
-    normal_[a].assign(nf, 0.0);
-    shift_[a].assign(nf, 0.0);
-  }
-  rho0_.resize(nf);
-  drho_.assign(nf, 0.0);
+  for (int a = 0; a < D; ++a) grad_[a].assign(n, 0.0);
   lambda_.assign(n, 1.0);
-  near_surface_.assign(nf, 0);
+  size_scratch(true);
   rows_ = cells_.lattice.row_offsets();
   if (!solids_.empty()) index_solid_ghosts();
 
@@ -183,12 +169,51 @@ void Solver<D>::end_refresh() {
   if (comm_) comm_->end_gather(refresh_plan_, refresh_fields_);
 }
 
+template <int D>
+void Solver<D>::size_scratch(bool zero) {
+  // The integrator's and the passes' own fields (x0, u0, rates, normal, shifting) exist for the
+  // owned fluid only, by position q in fluid_idx_: ghosts and halo copies (about as many as the
+  // fluid in 3D) do not carry them (issue 15, memory). The density gradient and λ are read at
+  // every neighbour, so they stay per local particle.
+  const std::size_t nf = fluid_idx_.size();
+  if (!zero && rho0_.size() == nf) return;
+  for (int a = 0; a < D; ++a) {
+    x0_[a].resize(nf);
+    u0_[a].resize(nf);
+    acc_[a].assign(nf, 0.0);
+    normal_[a].assign(nf, 0.0);
+    shift_[a].assign(nf, 0.0);
+  }
+  rho0_.resize(nf);
+  drho_.assign(nf, 0.0);
+  near_surface_.assign(nf, 0);
+}
+
+template <int D>
+void Solver<D>::release_scratch() {
+  auto drop = [](auto& v) { std::vector<typename std::decay_t<decltype(v)>::value_type>().swap(v); };
+  for (int a = 0; a < D; ++a) {
+    drop(x0_[a]);
+    drop(u0_[a]);
+    drop(acc_[a]);
+    drop(normal_[a]);
+    drop(shift_[a]);
+  }
+  drop(rho0_);
+  drop(drho_);
+  drop(near_surface_);
+}
+
 template void Solver<2>::sort_particles();
+template void Solver<2>::size_scratch(bool);
+template void Solver<2>::release_scratch();
 template FieldSet Solver<2>::fields(int);
 template void Solver<2>::redistribute();
 template void Solver<2>::begin_refresh(int);
 template void Solver<2>::end_refresh();
 template void Solver<3>::sort_particles();
+template void Solver<3>::size_scratch(bool);
+template void Solver<3>::release_scratch();
 template FieldSet Solver<3>::fields(int);
 template void Solver<3>::redistribute();
 template void Solver<3>::begin_refresh(int);

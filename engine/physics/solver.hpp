@@ -80,6 +80,10 @@ class Solver {
 
   // Advances one predictor-corrector step (Monaghan 1989) and applies shifting. Returns the dt used.
   double step();
+  // Frees the per-step fields of the fluid (x0, u0, rates, normal, shifting: 17 doubles a
+  // particle in 3D) between steps, for an output that needs the room (a snapshot); the next step
+  // allocates them again. Nothing of the state is lost: step() sets every one before reading it.
+  void release_scratch();
 
   // Stable time step for the current state: acoustic CFL, body force and viscous limits.
   double stable_dt() const;
@@ -212,6 +216,7 @@ class Solver {
 
  private:
   void sort_particles();
+  void size_scratch(bool zero);  // the per-step fluid fields, by position in fluid_idx_
   // Migrate with the comm layer's plan, then rebuild the halo copies with a new halo plan; the
   // fluid part of that plan is kept for the refreshes (refresh_plan_).
   void redistribute();
