@@ -24,22 +24,21 @@ namespace {
 constexpr int kVerticalAxis = 1;  // y is vertical in 2D and 3D (as in the solver)
 constexpr double kGiB = 1024.0 * 1024.0 * 1024.0;
 
-// Peak resident memory, measured with /usr/bin/time on the 2D and 3D dam breaks at 1, 2 and 4
-// ranks over their first 0.02 s (20-170 steps, the t = 0 snapshot included; README "Resource
-// guards": 0.97-1.03 of the measured peak from 7,500 to 340,000 particles;
-// tests/bench/memory_estimate.sh).
+// Peak resident memory, measured with /usr/bin/time on the 2D and 3D dam breaks (2D: 7,500 to
+// 340,000 particles; 3D: 20,000 to 2 million, tests/bench/memory_estimate.sh and big3d.sh,
+// 2026-12-24: the estimate is 1.00-1.18 of the measured peak).
 // Every rank first builds the whole initial state (all particles, the cell list, a Verlet list)
 // and then keeps its own part; the rank that holds the fluid also peaks in the force pass. So the
 // run's memory is one rank's full peak and, for every further rank, the peak of building the case:
-//   full:  kRunBase[D] + kRunPerParticle[D] N + kRunPerPair[D] n_pairs N_fluid
+//   full:  kRunBase[D] + kRunPerFluid[D] N_fluid + kRunPerGhost[D] N_ghost
 //   build: kBuildBase + kBuildPerParticle[D] N + kBuildPerPair n_pairs N_fluid
 // with N fluid and ghost particles together, and n_pairs the pairs per particle of the half
-// Verlet list, V_D (r_v / dx)^D / 2 with r_v = 2h + skin (the force pass keeps 16 bytes per pair:
-// the list's index, the neighbour index and its distance; in 3D the lists' capacity and the ghost
-// nodes' fluid lists grow over the first steps, which the larger 3D figure holds).
-constexpr double kRunBase[2] = {25.5e6, 28.2e6};  // MPI, HDF5, the program (2D, 3D)
-constexpr double kRunPerParticle[2] = {477.0, 354.0};
-constexpr double kRunPerPair[2] = {16.0, 41.6};
+// Verlet list, V_D (r_v / dx)^D / 2 with r_v = 2h + skin. A fluid particle holds its state, its
+// per-step fields and its full neighbour list (4 bytes a neighbour: about 600 bytes in 3D); a
+// ghost its state and, when active, its node's fluid list.
+constexpr double kRunBase[2] = {23.5e6, 19.6e6};  // MPI, HDF5, the program (2D, 3D)
+constexpr double kRunPerFluid[2] = {660.0, 580.0};
+constexpr double kRunPerGhost[2] = {660.0, 672.0};
 constexpr double kBuildBase = 20.2e6;
 constexpr double kBuildPerParticle[2] = {285.0, 536.0};
 constexpr double kBuildPerPair = 4.0;
@@ -223,7 +222,7 @@ ResourceEstimate estimate_resources(const CaseConfig& cfg, int ranks) {
   const double pairs = 0.5 * unit_ball(d) * std::pow(g.cell / g.dx, d);
   const double n = fluid + ghost;
   const std::size_t k = static_cast<std::size_t>(d - 2);
-  const double full = kRunBase[k] + kRunPerParticle[k] * n + kRunPerPair[k] * pairs * fluid;
+  const double full = kRunBase[k] + kRunPerFluid[k] * fluid + kRunPerGhost[k] * ghost;
   const double build = kBuildBase + kBuildPerParticle[k] * n + kBuildPerPair * pairs * fluid;
   e.bytes_per_rank = to_count(full);
   e.bytes = to_count(full + (std::max(ranks, 1) - 1) * build);
