@@ -339,6 +339,11 @@ class Runner {
 
 int run_case(const io::CaseConfig& cfg, const RunOptions& opt) {
   omp_set_num_threads(std::max(opt.threads, 1));
+  // The pair passes take their schedule at run time (schedule(runtime): GCC compiles the loop
+  // bodies best that way): equal contiguous parts, which keep each thread's neighbours in its own
+  // cache (0.92 on 2 threads against 0.89 for dynamic chunks of 64, tests/bench/threads_efficiency.sh),
+  // unless OMP_SCHEDULE says otherwise. Every schedule gives the same bits.
+  if (std::getenv("OMP_SCHEDULE") == nullptr) omp_set_schedule(omp_sched_static, 0);
   if (cfg.dimension == 2) return Runner<2>(cfg, opt).run();
   return Runner<3>(cfg, opt).run();
 }

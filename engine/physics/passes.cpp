@@ -111,7 +111,7 @@ void Solver<D>::density_gradient_gather(const std::uint32_t* qs, std::size_t nq)
   using lanes::vd;
   using lanes::vm;
   constexpr int W = lanes::W;
-#pragma omp parallel for schedule(dynamic, 64)
+#pragma omp parallel for schedule(runtime)  // static unless OMP_SCHEDULE says otherwise (run_case)
   for (std::size_t k = 0; k < nq; ++k) {
     const std::size_t q = qs ? qs[k] : k;
     const std::uint32_t i = FI[q];
@@ -317,7 +317,7 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
   using lanes::vm;
   constexpr int W = lanes::W;
   double max_acc = max_a2;
-#pragma omp parallel for schedule(dynamic, 64) reduction(max : max_acc)
+#pragma omp parallel for schedule(runtime) reduction(max : max_acc)  // see run_case
   for (std::size_t k = 0; k < nq; ++k) {
     const std::size_t q = qs ? qs[k] : k;
     const std::uint32_t i = FI[q];

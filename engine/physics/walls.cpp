@@ -104,7 +104,7 @@ void Solver<D>::ghost_pass_tank(const std::uint32_t* qs, std::size_t nq) {
   constexpr int W = lanes::W;
   // Each active ghost from its own node's list: the same bits for any thread count, and for any
   // split of the active ghosts into parts (qs: positions in ghost_active_; null: all of them).
-#pragma omp parallel for schedule(dynamic, 32)
+#pragma omp parallel for schedule(runtime)  // static unless OMP_SCHEDULE says otherwise (run_case)
   for (std::size_t k = 0; k < nq; ++k) {
     const std::size_t q = qs ? qs[k] : k;
     const std::uint32_t g = ghost_active_[q];
