@@ -187,15 +187,22 @@ void Solver<D>::ghost_pass_tank(const std::uint32_t* qs, std::size_t nq) {
       // interpolates: a density outside the range of the data it came from is an extrapolation
       // (a thin film on the wall, a splash) and keeps the Shepard value, with no gradient.
       // Velocities are clamped to their data range for the same reason.
-      Eigen::LDLT<Mat> ldlt(A);
-      if (count > D + 2 && ldlt.info() == Eigen::Success && ldlt.rcond() > 1e-4) {
-        const Mat C = ldlt.solve(F);  // column c: value and scaled gradient of field c
-        const double tol = 1e-9 * p_.rho0;
-        if (C(0, 0) >= lo_v[0] - tol && C(0, 0) <= hi_v[0] + tol) {
-          rho_n = C(0, 0);
-          for (int a = 0; a < D; ++a) grad_n[a] = C(a + 1, 0) * inv_h;
+      // A is (D+1) x (D+1): its closed-form inverse, and the exact reciprocal condition number
+      // 1 / (|A|_1 |A^-1|_1) (an LDLT with Eigen's estimate of it cost a tenth of a 3D step).
+      if (count > D + 2) {
+        const Mat Ai = A.inverse();
+        const double rc = 1.0 / (A.cwiseAbs().colwise().sum().maxCoeff() * Ai.cwiseAbs().colwise().sum().maxCoeff());
+        if (rc > 1e-4) {  // false for a singular A (an infinite or NaN inverse)
+          // C = A^-1 F, column c: value and scaled gradient of field c. The density's column
+          // (value and gradient) and the velocities' values are used.
+          const Eigen::Matrix<double, D + 1, 1> c0 = Ai * F.col(0);
+          const double tol = 1e-9 * p_.rho0;
+          if (c0(0) >= lo_v[0] - tol && c0(0) <= hi_v[0] + tol) {
+            rho_n = c0(0);
+            for (int a = 0; a < D; ++a) grad_n[a] = c0(a + 1) * inv_h;
+          }
+          for (int a = 0; a < D; ++a) u_n[a] = std::clamp(Ai.row(0).dot(F.col(a + 1)), lo_v[a + 1], hi_v[a + 1]);
         }
-        for (int a = 0; a < D; ++a) u_n[a] = std::clamp(C(0, a + 1), lo_v[a + 1], hi_v[a + 1]);
       }
     }
     // Pressure: the node's value plus the hydrostatic increment to the ghost (Marrone 2011),
