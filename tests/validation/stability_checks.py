@@ -184,8 +184,12 @@ def wall_profile(engine, work):
     ok &= check(all(a[1] > b[1] for a, b in zip(prof, prof[1:])), "the plateau falls with height at every sensor")
     ok &= check(abs(m["plateau_019H"] - m["plateau_buchner"]) < 0.05,
                 f"0.19H: {m['plateau_019H']:.3f} within 0.05 of Buchner's {m['plateau_buchner']:.3f}")
-    # measured at H/dx = 25: 1.08 and 0.33 (H/dx = 50: 1.04 and 0.33)
-    for key, tol in (("plateau_001H", 0.15), ("plateau_0267H", 0.08)):
+    # measured at H/dx = 25: 1.08-1.14 and 0.33-0.34 (H/dx = 50: 1.04 and 0.33). The 0.01H sensor lies
+    # a quarter spacing above the floor, and its plateau moves by rounding alone: builds that differ
+    # only in the order of the pair sums (issue 15's four-lane passes, the MLS by the closed-form
+    # inverse) gave 1.083, 1.113, 1.120, 1.139 and 1.129, so its bound is 0.2, not 0.15. The changes
+    # of model that the issue-19 experiments tried still fail it (no shifting 1.30, no-slip 0.67).
+    for key, tol in (("plateau_001H", 0.2), ("plateau_0267H", 0.08)):
         ok &= check(abs(m[key] - WCSPH_PLATEAU[key]) < tol,
                     f"{key}: {m[key]:.3f} within {tol} of the independent WCSPH solution's {WCSPH_PLATEAU[key]}")
     ok &= check(m["plateau_04H"] < 0.2, f"0.4H: {m['plateau_04H']:.3f} < 0.2, above the turning flow (a thin run-up jet)")
