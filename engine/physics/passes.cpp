@@ -38,8 +38,19 @@ double min_eigenvalue(const Eigen::Matrix<double, D, D>& B) {
     const double diff = B(0, 0) - B(1, 1);
     return 0.5 * tr - std::sqrt(0.25 * diff * diff + B(0, 1) * B(0, 1));
   } else {
-    // The closed form (Eigen's computeDirect, trigonometric): λ only meets the thresholds of
-    // solver_internal.hpp, and the iterative solver cost 8 % of a 3D step.
+    // λ only ever meets the thresholds of solver_internal.hpp (isolated 0.2, surface 0.75): where
+    // Gershgorin's bound min_a (B_aa - Σ_b≠a |B_ab|) already clears the surface threshold, as it
+    // does for the bulk, the bound is kept instead of λ, and every decision comes out the same,
+    // bit for bit; elsewhere the closed form (Eigen's computeDirect; the iterative solver cost 8 %
+    // of a 3D step, this one 7 %).
+    double bound = std::numeric_limits<double>::infinity();
+    for (int a = 0; a < D; ++a) {
+      double off = 0;
+      for (int b = 0; b < D; ++b)
+        if (b != a) off += std::abs(B(a, b));
+      bound = std::min(bound, B(a, a) - off);
+    }
+    if (bound >= surface_lambda) return bound;
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, D, D>> es;
     es.computeDirect(B, Eigen::EigenvaluesOnly);
     return es.eigenvalues()(0);

@@ -142,6 +142,7 @@ class Solver {
   const std::vector<double>& mass() const { return mass_; }
   const std::vector<std::uint32_t>& fluid_index() const { return fluid_idx_; }
   const std::vector<std::uint32_t>& ghost_index() const { return ghost_idx_; }
+  // λ: the smallest eigenvalue of B per particle (in 3D, where Gershgorin bounds it above 0.75, that bound).
   const std::vector<double>& lambda() const { return lambda_; }
   // The wall node of ghost particle i (sorted index).
   const GhostNode<D>& ghost_node(std::size_t i) const { return ghosts_[static_cast<std::size_t>(ghost_ref_[i])]; }
