@@ -41,6 +41,26 @@ inline vd select(vm mask, vd a, vd b) { return mask ? a : b; }
 inline double sum(vd v) { return (v[0] + v[1]) + (v[2] + v[3]); }
 inline bool any(vm m) { return (m[0] | m[1] | m[2] | m[3]) != 0; }
 
+// Calls block(jj, valid) for each group of W entries of list[b, e), in order: jj the group's
+// indices, valid its lanes that are entries; the last, short group pads with `pad`, masked out.
+template <class Block>
+[[gnu::always_inline]] inline void for_each_block(const std::uint32_t* list, std::uint32_t b, std::uint32_t e, std::uint32_t pad,
+                           Block&& block) {
+  const vm all = {-1, -1, -1, -1};
+  std::uint32_t m = b;
+  for (; m + W <= e; m += W) block(list + m, all);
+  if (m < e) {
+    std::uint32_t jj[W];
+    vm valid = {0, 0, 0, 0};
+    for (int l = 0; l < W; ++l) {
+      const bool here = m + static_cast<std::uint32_t>(l) < e;
+      jj[l] = here ? list[m + static_cast<std::uint32_t>(l)] : pad;
+      valid[l] = here ? -1 : 0;
+    }
+    block(jj, valid);
+  }
+}
+
 // Kernel<D>::value and grad_factor, four at once (the same formulae; zero beyond the support).
 template <int D>
 inline vd value(const Kernel<D>& K, vd r) {

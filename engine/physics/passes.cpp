@@ -121,7 +121,6 @@ void Solver<D>::density_gradient_gather(const std::uint32_t* qs, std::size_t nq)
   // fluid_idx_; null: all of them).
   using lanes::vd;
   using lanes::vm;
-  constexpr int W = lanes::W;
 #pragma omp parallel for schedule(runtime)  // static unless OMP_SCHEDULE says otherwise (run_case)
   for (std::size_t k = 0; k < nq; ++k) {
     const std::size_t q = qs ? qs[k] : k;
@@ -154,20 +153,7 @@ void Solver<D>::density_gradient_gather(const std::uint32_t* qs, std::size_t nq)
         ai[NB + D + a] += f * r[a];
       }
     };
-    const std::uint32_t b = GO[q], e = GO[q + 1];
-    std::uint32_t m = b;
-    const vm all = {-1, -1, -1, -1};
-    for (; m + W <= e; m += W) block(GJ + m, all);
-    if (m < e) {
-      const int count = static_cast<int>(e - m);
-      std::uint32_t jj[W];
-      vm valid = {0, 0, 0, 0};
-      for (int l = 0; l < W; ++l) {
-        jj[l] = l < count ? GJ[m + l] : i;
-        valid[l] = l < count ? -1 : 0;
-      }
-      block(jj, valid);
-    }
+    lanes::for_each_block(GJ, GO[q], GO[q + 1], i, block);
     double sums[NA];
     for (int c = 0; c < NA; ++c) sums[c] = lanes::sum(ai[c]);
     double g[D], nrm[D];
@@ -326,7 +312,6 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
   // a pair of the list beyond the support is masked out.
   using lanes::vd;
   using lanes::vm;
-  constexpr int W = lanes::W;
   double max_acc = max_a2;
 #pragma omp parallel for schedule(runtime) reduction(max : max_acc)  // see run_case
   for (std::size_t k = 0; k < nq; ++k) {
@@ -376,20 +361,7 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
         if constexpr (Shift) ai[SH + a] += cs * r[a];
       }
     };
-    const std::uint32_t b = GO[q], e = GO[q + 1];
-    std::uint32_t m = b;
-    const vm all = {-1, -1, -1, -1};
-    for (; m + W <= e; m += W) block(GJ + m, all);
-    if (m < e) {
-      const auto count = static_cast<int>(e - m);
-      std::uint32_t jj[W];
-      vm valid = {0, 0, 0, 0};
-      for (int l = 0; l < W; ++l) {
-        jj[l] = l < count ? GJ[m + l] : i;
-        valid[l] = l < count ? -1 : 0;
-      }
-      block(jj, valid);
-    }
+    lanes::for_each_block(GJ, GO[q], GO[q + 1], i, block);
     double a2 = 0;
     for (int a = 0; a < D; ++a) {
       const double acc = lanes::sum(ai[AP + a]) / R[i] + lanes::sum(ai[AV + a]) + p_.gravity[a];

@@ -101,7 +101,6 @@ void Solver<D>::ghost_pass_tank(const std::uint32_t* qs, std::size_t nq) {
   }
   using lanes::vd;
   using lanes::vm;
-  constexpr int W = lanes::W;
   // Each active ghost from its own node's list: the same bits for any thread count, and for any
   // split of the active ghosts into parts (qs: positions in ghost_active_; null: all of them).
 #pragma omp parallel for schedule(runtime)  // static unless OMP_SCHEDULE says otherwise (run_case)
@@ -149,20 +148,7 @@ void Solver<D>::ghost_pass_tank(const std::uint32_t* qs, std::size_t nq) {
       }
       counted += lanes::select(in, lanes::splat(1), lanes::splat(0));
     };
-    const std::uint32_t b = gnode_off_[q], e = gnode_off_[q + 1];
-    std::uint32_t m = b;
-    const vm all = {-1, -1, -1, -1};
-    for (; m + W <= e; m += W) block(gnode_j_.data() + m, all);
-    if (m < e) {
-      std::uint32_t jj[W];
-      vm valid = {0, 0, 0, 0};
-      for (int l = 0; l < W; ++l) {
-        const bool here = m + static_cast<std::uint32_t>(l) < e;
-        jj[l] = here ? gnode_j_[m + static_cast<std::uint32_t>(l)] : gnode_j_[b];
-        valid[l] = here ? -1 : 0;
-      }
-      block(jj, valid);
-    }
+    lanes::for_each_block(gnode_j_.data(), gnode_off_[q], gnode_off_[q + 1], g, block);
     Mat A, F;
     double lo_s[E], hi_s[E];
     {
