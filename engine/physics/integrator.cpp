@@ -20,34 +20,25 @@ namespace sph {
 
 template <int D>
 double Solver<D>::step() {
-  double dt = 0;
-  if (gather_form()) {
-    // The dt inputs and the displacement since the build, global (reduced by the caller, or here).
-    std::array<double, 3> m{};
-    if (global_dt_inputs_) {
-      m = {(*global_dt_inputs_)[0], (*global_dt_inputs_)[1], global_displacement_};
-    } else {
-      const auto d = dt_inputs();
-      m = {d[0], d[1], list_displacement()};
-      if (comm_) comm_->max(m.data(), 3);  // one reduction for all three
-    }
-    dt = p_.dt_fixed ? *p_.dt_fixed : dt_from({m[0], m[1]});
-    if (keep_lists(m, dt)) {
-      ++list_age_;
-      // The halo copies at t^n (their owners moved them last step): compute_rates waits for them
-      // after the work that reads no halo state.
-      begin_refresh(group_state);
-      state_in_flight_ = true;
-    } else {
-      if (comm_) redistribute();
-      sort_particles();
-    }
+  // The dt inputs and the displacement since the build, global (reduced by the caller, or here).
+  std::array<double, 3> m{};
+  if (global_dt_inputs_) {
+    m = {(*global_dt_inputs_)[0], (*global_dt_inputs_)[1], global_displacement_};
+  } else {
+    const auto d = dt_inputs();
+    m = {d[0], d[1], list_displacement()};
+    if (comm_) comm_->max(m.data(), 3);  // one reduction for all three
+  }
+  const double dt = p_.dt_fixed ? *p_.dt_fixed : dt_from({m[0], m[1]});
+  if (keep_lists(m, dt)) {
+    ++list_age_;
+    // The halo copies at t^n (their owners moved them last step): compute_rates waits for them
+    // after the work that reads no halo state.
+    begin_refresh(group_state);
+    state_in_flight_ = true;
   } else {
     if (comm_) redistribute();
     sort_particles();
-    if (p_.dt_fixed) dt = *p_.dt_fixed;
-    else if (global_dt_inputs_) dt = dt_from(*global_dt_inputs_);  // reduced by the caller
-    else dt = stable_dt();
   }
   global_dt_inputs_.reset();
   global_displacement_ = 0;
@@ -105,12 +96,8 @@ double Solver<D>::step() {
   // neighbour-list skin since the build (only possible in the step right after one, see
   // keep_lists) makes the step invalid, and check_stability reports it (exit 3).
   skin_violation_ = std::sqrt(disp2) > 0.5 * skin_ ? std::optional<std::uint64_t>(gid(fastest)) : std::nullopt;
-  if (gather_form()) {
-    begin_refresh(group_state);  // compute_rates waits for it behind the interior work
-    state_in_flight_ = true;
-  } else {
-    refresh(group_state);
-  }
+  begin_refresh(group_state);  // compute_rates waits for it behind the interior work
+  state_in_flight_ = true;
   if (!solids_.empty()) place_solids(t_ + 0.5 * dt, false);  // the solids at the corrector's stage
 
   // Corrector: rates at t^{n+1/2}; φ^{n+1} = φ^n + dt F^{n+1/2}, r^{n+1} = r^n + dt u^{n+1/2}.

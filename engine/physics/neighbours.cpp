@@ -37,13 +37,21 @@ template <int D>
 bool Solver<D>::keep_lists(const std::array<double, 3>& m, double dt) const {
   // m: global max |u|², max |a|, max displacement since the build. 0.49: half the skin, less
   // a margin for the rounding of the positions.
-  return gather_form() && lists_valid_ && list_age_ < max_list_age &&
-         m[2] + 0.5 * dt * std::sqrt(m[0]) < 0.49 * skin_;
+  // With solids, their ghosts and nodes move too: the larger of the fluid's and the solids'
+  // displacement and speed (a pair of a fluid particle and a ghost closes by at most the sum of
+  // their moves, as two fluid particles do). The solids' kinematics are global, so every rank
+  // decides alike.
+  double d = m[2], u = std::sqrt(m[0]);
+  if (!solids_.empty()) {
+    d = std::max(d, solid_displacement());
+    u = std::max(u, std::sqrt(solid_speed2()));
+  }
+  return lists_valid_ && list_age_ < max_list_age && d + 0.5 * dt * u < 0.49 * skin_;
 }
 
 template <int D>
 bool Solver<D>::rebuild_due() const {
-  if (!gather_form() || !lists_valid_) return true;
+  if (!lists_valid_) return true;
   std::array<double, 3> m{};
   if (global_dt_inputs_) {
     m = {(*global_dt_inputs_)[0], (*global_dt_inputs_)[1], global_displacement_};
@@ -54,42 +62,6 @@ bool Solver<D>::rebuild_due() const {
   }
   const double dt = p_.dt_fixed ? *p_.dt_fixed : dt_from({m[0], m[1]});
   return !keep_lists(m, dt);
-}
-
-template <int D>
-void Solver<D>::build_half_list() {
-  const std::size_t n = key_.size();
-  const auto outside = static_cast<std::uint32_t>(cells_.lattice.cell_count());
-  const double rv = verlet_radius();
-  const double rv2 = rv * rv;
-  verlet_off_.assign(n + 1, 0);
-  verlet_j_.clear();
-  for (std::size_t k = 0; k < n; ++k) {
-    if (cells_.cell[k] != outside) {
-      double xk[D];
-      for (int a = 0; a < D; ++a) xk[a] = x_[a][k];
-      auto consider = [&](std::uint32_t j) {
-        double r2 = 0;
-        for (int a = 0; a < D; ++a) {
-          const double d = xk[a] - x_[a][j];
-          r2 += d * d;
-        }
-        if (r2 < rv2) verlet_j_.push_back(j);
-      };
-      const auto first = static_cast<std::uint32_t>(k + 1);
-      if (!need_[k]) {  // a ghost or a halo copy: only its pairs with owned fluid
-        for_each_fluid_near(cells_.cell[k], [&](std::uint32_t j) {
-          if (j >= first && need_[j]) consider(j);
-          return false;
-        });
-      } else {
-        for_each_neighbour_range(cells_.cell[k], [&](std::uint32_t b, std::uint32_t e) {
-          for (std::uint32_t j = std::max(b, first); j < e; ++j) consider(j);
-        });
-      }
-    }
-    verlet_off_[k + 1] = static_cast<std::uint32_t>(verlet_j_.size());
-  }
 }
 
 template <int D>
@@ -137,12 +109,10 @@ void Solver<D>::build_gather_lists() {
 template double Solver<2>::list_displacement() const;
 template bool Solver<2>::keep_lists(const std::array<double, 3>&, double) const;
 template bool Solver<2>::rebuild_due() const;
-template void Solver<2>::build_half_list();
 template void Solver<2>::build_gather_lists();
 template double Solver<3>::list_displacement() const;
 template bool Solver<3>::keep_lists(const std::array<double, 3>&, double) const;
 template bool Solver<3>::rebuild_due() const;
-template void Solver<3>::build_half_list();
 template void Solver<3>::build_gather_lists();
 
 }  // namespace sph

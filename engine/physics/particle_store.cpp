@@ -90,12 +90,8 @@ void Solver<D>::sort_particles() {
   rows_ = cells_.lattice.row_offsets();
   if (!solids_.empty()) index_solid_ghosts();
 
-  // Half Verlet list: for every local particle k, the particles j after it in the canonical
-  // order (stencil rows ascend the sorted storage) within support + skin, kept when k or j is an
-  // owned fluid particle. Each pair is evaluated once and scattered to both (Newton's third law).
-  // A particle's sum then runs over its pairs in one fixed order on every rank: first the pairs
-  // (k, i) with k before i, as k ascends, then its own pairs (i, j) as j ascends.
-  // The gather form's full lists hold the same pairs in the same order (build_gather_lists).
+  // The full Verlet lists: for every owned fluid particle, every local particle within support +
+  // skin, in the canonical order (stencil rows ascend the sorted storage), the same on every rank.
   need_.assign(n, 0);
   for (const std::uint32_t i : fluid_idx_) need_[i] = 1;
   // Within a cell the fluid comes first (keys order it, and ghost keys carry the high bit):
@@ -103,10 +99,10 @@ void Solver<D>::sort_particles() {
   fluid_end_.assign(cells_.start.begin(), cells_.start.end());
   for (std::size_t i = 0; i < n; ++i)
     if (ghost_ref_[i] < 0 && cells_.cell[i] != outside) fluid_end_[cells_.cell[i]] = static_cast<std::uint32_t>(i + 1);
-  if (gather_form()) build_gather_lists();
-  else build_half_list();
+  build_gather_lists();
   select_active_ghosts();
-  if (gather_form()) split_for_overlap();
+  if (solids_.empty()) split_for_overlap();  // with solids the passes run in blocking order
+  record_solid_build();
   for (int a = 0; a < D; ++a) {
     x_build_[a].resize(fluid_idx_.size());
     for (std::size_t q = 0; q < fluid_idx_.size(); ++q) x_build_[a][q] = x_[a][fluid_idx_[q]];

@@ -21,12 +21,8 @@ namespace sph {
 
 template <int D>
 void Solver<D>::density_gradient_pass() {
-  if (gather_form()) {
-    compute_volumes(2);
-    density_gradient_gather(nullptr, fluid_idx_.size());
-  } else {
-    density_gradient_scatter();
-  }
+  compute_volumes(2);
+  density_gradient_gather(nullptr, fluid_idx_.size());
 }
 
 namespace {
@@ -166,119 +162,7 @@ void Solver<D>::density_gradient_gather(const std::uint32_t* qs, std::size_t nq)
 }
 
 template <int D>
-void Solver<D>::density_gradient_scatter() {
-  const Kernel<D> K = kernel_;
-  const std::size_t n = rho_.size();
-  volume_.resize(n);
-  for (std::size_t i = 0; i < n; ++i) volume_[i] = mass_[i] / rho_[i];  // V_j = m_j / ρ_j
-  using Mat = Eigen::Matrix<double, D, D>;
-  constexpr int NB = D * (D + 1) / 2;
-  const double s2 = K.support * K.support;
-  const double* Vol = volume_.data();
-  std::array<const double*, D> X;
-  for (int a = 0; a < D; ++a) X[a] = x_[a].data();
-  const double* R = rho_.data();
-  // Accumulators, particle-major: B (upper triangle), G = Σ(ρj-ρi)∇W V, Γ = Σ∇W V.
-  constexpr int NA = NB + 2 * D;
-  acc_a_.assign(n * NA, 0.0);
-  double* A = acc_a_.data();
-  // The pairs within the support, and their distances, are kept for the force pass.
-  nbr_off_.assign(n + 1, 0);
-  nbr_j_.resize(verlet_j_.size());
-  nbr_r_.resize(verlet_j_.size());
-  std::uint32_t* NJ = nbr_j_.data();
-  double* NR = nbr_r_.data();
-  const std::uint32_t* VJ = verlet_j_.data();
-  const std::uint32_t* VO = verlet_off_.data();
-  std::uint32_t count = 0;
-  for (std::size_t k = 0; k < n; ++k) {
-    double ak[NA];
-    for (int c = 0; c < NA; ++c) ak[c] = A[k * NA + c];
-    double xk[D];
-    for (int a = 0; a < D; ++a) xk[a] = X[a][k];
-    const double rho_k = R[k], V_k = Vol[k];
-    for (std::uint32_t m = VO[k]; m < VO[k + 1]; ++m) {
-      const std::uint32_t j = VJ[m];
-      double r[D];  // r_kj
-      double r2 = 0;
-      for (int a = 0; a < D; ++a) {
-        r[a] = xk[a] - X[a][j];
-        r2 += r[a] * r[a];
-      }
-      if (r2 >= s2) continue;
-      const double rr = std::sqrt(r2);
-      NJ[count] = j;
-      NR[count] = rr;
-      ++count;
-      const double F = K.grad_factor(rr);
-      const double V_j = Vol[j];
-      const double wk = terms::renormalisation_weight(F, V_j), wj = terms::renormalisation_weight(F, V_k);
-      const double drho = R[j] - rho_k;  // G_k += drho F V_j r_kj;  G_j += drho F V_k r_kj
-      const double fk = F * V_j, fj = F * V_k;
-      double* aj = &A[static_cast<std::size_t>(j) * NA];
-      int c = 0;
-      for (int a = 0; a < D; ++a)
-        for (int b = a; b < D; ++b, ++c) {
-          const double rab = r[a] * r[b];
-          ak[c] += wk * rab;
-          aj[c] += wj * rab;
-        }
-      for (int a = 0; a < D; ++a) {
-        ak[NB + a] += drho * fk * r[a];
-        aj[NB + a] += drho * fj * r[a];
-        ak[NB + D + a] += fk * r[a];
-        aj[NB + D + a] -= fj * r[a];
-      }
-    }
-    nbr_off_[k + 1] = count;
-    for (int c = 0; c < NA; ++c) A[k * NA + c] = ak[c];
-  }
-  for (std::size_t q = 0; q < fluid_idx_.size(); ++q) {
-    const std::uint32_t i = fluid_idx_[q];
-    const double* ai = &A[static_cast<std::size_t>(i) * NA];
-    Mat Bm;
-    int c = 0;
-    for (int a = 0; a < D; ++a)
-      for (int b = a; b < D; ++b, ++c) Bm(a, b) = Bm(b, a) = ai[c];
-    const double lam = min_eigenvalue<D>(Bm);
-    lambda_[i] = lam;
-    // L_i = B_i^{-1} (seed eq. 6). For a splash particle (λ below the isolated threshold) B is
-    // nearly singular and its inverse would amplify the gradient up to 1/λ: such a particle's
-    // δ-SPH term would then drive its density away (measured: a jet particle on the ceiling
-    // reaching the speed of sound). It uses the plain (unrenormalised) gradient instead.
-    Mat L = lam >= isolated_lambda ? Mat(Bm.inverse()) : Mat::Identity();
-    Eigen::Matrix<double, D, 1> Gv, Nv;
-    for (int a = 0; a < D; ++a) {
-      Gv(a) = ai[NB + a];
-      Nv(a) = ai[NB + D + a];
-    }
-    const Eigen::Matrix<double, D, 1> g = L * Gv;
-    Eigen::Matrix<double, D, 1> nrm = -(L * Nv);
-    const double nn = nrm.norm();
-    if (nn > 0) nrm /= nn;
-    for (int a = 0; a < D; ++a) {
-      grad_[a][i] = g(a);
-      normal_[a][q] = nrm(a);
-    }
-  }
-}
-
-template <int D>
-template <bool Delta, bool Shift>
-void Solver<D>::force_pass_dispatch() {
-  // The pass as it was before solids, word for word, for a case without them (see ghost_pass_tank);
-  // with solids, the same pass that also sums the fluid's force on each solid (solver_solids.cpp).
-  if (solids_.empty()) {
-    double max_a2 = 0;
-    force_pass<Delta, Shift>(nullptr, fluid_idx_.size(), max_a2);
-    max_acc_ = std::sqrt(max_a2);
-  } else {
-    force_pass_solids<Delta, Shift>();
-  }
-}
-
-template <int D>
-template <bool Delta, bool Shift>
+template <bool Delta, bool Shift, bool Solids>
 void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_a2) {
   // Gather form: each owned fluid particle sums the terms of its pairs within the support (the
   // density-gradient pass's list of them), in its list's order, alone: any thread count gives
@@ -312,11 +196,20 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
   // a pair of the list beyond the support is masked out.
   using lanes::vd;
   using lanes::vm;
+  // With solids: the fluid's force and torque on each solid, summed exactly (ExactSum: any order,
+  // so any thread and rank count, gives the same bits), one set per thread, added after the loop.
+  const std::int32_t* SO = Solids ? solid_of_.data() : nullptr;
+  const double* M = mass_.data();
+  const std::array<double, 3>* REF = stage_ref_.data();
+  const std::size_t ns = solids_.size();
+  std::vector<ExactSum> per_thread;
+  if constexpr (Solids) per_thread.assign(static_cast<std::size_t>(omp_get_max_threads()) * ns * (D + 1), ExactSum{});
   double max_acc = max_a2;
 #pragma omp parallel for schedule(runtime) reduction(max : max_acc)  // see run_case
   for (std::size_t k = 0; k < nq; ++k) {
     const std::size_t q = qs ? qs[k] : k;
     const std::uint32_t i = FI[q];
+    ExactSum* mine = Solids ? per_thread.data() + static_cast<std::size_t>(omp_get_thread_num()) * ns * (D + 1) : nullptr;
     vd ai[NF];
     for (int c = 0; c < NF; ++c) ai[c] = lanes::splat(0);
     vm near = {0, 0, 0, 0};
@@ -360,6 +253,21 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
         ai[AV + a] += cv * r[a];
         if constexpr (Shift) ai[SH + a] += cs * r[a];
       }
+      if constexpr (Solids) {
+        if (!near_solid_q_[q]) return;
+        // A pair with a solid's ghost j: the solid feels minus the pressure and viscous force of
+        // the pair on i, m_i (cp / ρ_i + cv) r_ij (Newton's third law), and its torque about the
+        // solid's reference point at the stage, the force applied at the ghost (z component). Only
+        // the owner of i sums the pair, so each counts once over the ranks.
+        for (int l = 0; l < lanes::W; ++l) {
+          if (!in[l] || SO[jj[l]] < 0) continue;
+          const double c = -(Vol[i] * cp[l] + M[i] * cv[l]);
+          const auto so = static_cast<std::size_t>(SO[jj[l]]);
+          ExactSum* f = mine + so * (D + 1);
+          for (int a = 0; a < D; ++a) f[a].add(c * r[a][l]);
+          f[D].add((X[0][jj[l]] - REF[so][0]) * (c * r[1][l]) - (X[1][jj[l]] - REF[so][1]) * (c * r[0][l]));
+        }
+      }
     };
     lanes::for_each_block(GJ, GO[q], GO[q + 1], i, block);
     double a2 = 0;
@@ -374,19 +282,37 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
     drho_[q] = R[i] * lanes::sum(ai[DIV]) + (Delta ? delta_h_c * lanes::sum(ai[DIF]) : 0.0);
   }
   max_a2 = max_acc;
+  if constexpr (Solids)
+    for (std::size_t t = 0; t * ns * (D + 1) < per_thread.size(); ++t)
+      for (std::size_t so = 0; so < ns; ++so) {
+        const ExactSum* f = per_thread.data() + (t * ns + so) * (D + 1);
+        for (int a = 0; a < D; ++a) force_[so * D + static_cast<std::size_t>(a)].add(f[a]);
+        torque_[so].add(f[D]);
+      }
 }
 
 template <int D>
 void Solver<D>::compute_rates(bool with_shifting) {
   const bool delta = p_.delta > 0;
-  if (!gather_form()) {
-    ghost_pass();  // owned and halo ghosts: no refresh (see select_active_ghosts)
-    density_gradient_pass();
+  if (!solids_.empty()) {
+    // With solids, the same passes in blocking order: the state refresh, every ghost (the tank's
+    // and the solids', ghost_pass_solids), the gradients, the gradient refresh, the forces with
+    // the fluid's force on each solid.
+    if (state_in_flight_) end_refresh();
+    state_in_flight_ = false;
+    ghost_pass_solids();
+    compute_volumes(2);
+    density_gradient_gather(nullptr, fluid_idx_.size());
     refresh(group_gradient);
-    if (delta && with_shifting) force_pass_dispatch<true, true>();
-    else if (delta) force_pass_dispatch<true, false>();
-    else if (with_shifting) force_pass_dispatch<false, true>();
-    else force_pass_dispatch<false, false>();
+    force_.assign(solids_.size() * D, ExactSum{});
+    torque_.assign(solids_.size(), ExactSum{});
+    double max_a2 = 0;
+    const std::size_t nf = fluid_idx_.size();
+    if (delta && with_shifting) force_pass<true, true, true>(nullptr, nf, max_a2);
+    else if (delta) force_pass<true, false, true>(nullptr, nf, max_a2);
+    else if (with_shifting) force_pass<false, true, true>(nullptr, nf, max_a2);
+    else force_pass<false, false, true>(nullptr, nf, max_a2);
+    max_acc_ = std::sqrt(max_a2);
     return;
   }
   // Gather form, with the halo refreshes behind the work that reads no halo data (issue 15; the
@@ -408,10 +334,10 @@ void Solver<D>::compute_rates(bool with_shifting) {
   begin_refresh(group_gradient);
   double max_a2 = 0;
   auto part = [&](const std::vector<std::uint32_t>& qs) {
-    if (delta && with_shifting) force_pass<true, true>(qs.data(), qs.size(), max_a2);
-    else if (delta) force_pass<true, false>(qs.data(), qs.size(), max_a2);
-    else if (with_shifting) force_pass<false, true>(qs.data(), qs.size(), max_a2);
-    else force_pass<false, false>(qs.data(), qs.size(), max_a2);
+    if (delta && with_shifting) force_pass<true, true, false>(qs.data(), qs.size(), max_a2);
+    else if (delta) force_pass<true, false, false>(qs.data(), qs.size(), max_a2);
+    else if (with_shifting) force_pass<false, true, false>(qs.data(), qs.size(), max_a2);
+    else force_pass<false, false, false>(qs.data(), qs.size(), max_a2);
   };
   part(grad_first_q_);
   end_refresh();
@@ -456,13 +382,11 @@ template void Solver<2>::density_gradient_pass();
 template void Solver<2>::density_gradient_gather(const std::uint32_t*, std::size_t);
 template void Solver<2>::compute_volumes(int);
 template void Solver<2>::split_for_overlap();
-template void Solver<2>::density_gradient_scatter();
 template void Solver<2>::compute_rates(bool);
 template void Solver<3>::density_gradient_pass();
 template void Solver<3>::density_gradient_gather(const std::uint32_t*, std::size_t);
 template void Solver<3>::compute_volumes(int);
 template void Solver<3>::split_for_overlap();
-template void Solver<3>::density_gradient_scatter();
 template void Solver<3>::compute_rates(bool);
 
 }  // namespace sph

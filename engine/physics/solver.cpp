@@ -323,7 +323,6 @@ void Solver<D>::restore(double time, std::int64_t steps, double max_acc, std::ui
   ghost_pass();
 }
 
-// The solid instances of the force pass (force_pass_solids) are compiled in solver_solids.cpp.
 
 template class Solver<2>;
 template class Solver<3>;

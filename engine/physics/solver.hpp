@@ -29,6 +29,15 @@ struct GhostNode {
   std::uint32_t node_cell = 0;   // lattice cell of the node
 };
 
+// The fluid's values at a ghost's interpolation node (Solver::node_fit): density, velocity and
+// density gradient, and how many fluid particles within the support they came from.
+template <int D>
+struct NodeFit {
+  double rho = 0;
+  std::array<double, D> u{}, grad{};
+  int count = 0;
+};
+
 struct SolverParams {
   double dx = 0;            // particle spacing
   double h = 0;             // smoothing length
@@ -194,12 +203,9 @@ class Solver {
   // without solids (see walls.cpp): the active ghosts at positions qs[0..nq) (null qs: 0..nq)
   [[gnu::noinline]] void ghost_pass_tank(const std::uint32_t* qs, std::size_t nq);
   [[gnu::noinline]] void ghost_pass_solids();  // the tank's and the solids' ghosts
+  NodeFit<D> node_fit(std::size_t q, std::uint32_t g, const GhostNode<D>& gn) const;  // active ghost q (g)
   // Renormalised density gradient <∇ρ>^L, L_i and the free-surface indicator λ_i of every fluid particle.
   void density_gradient_pass();
-  // Whether the pair passes run in gather form (each owned fluid particle sums over its own full
-  // neighbour list, threaded): every case without solids. With solids the passes keep the half
-  // list with Newton's-third-law scatter (force_pass_solids, solver_solids.cpp), on one thread.
-  bool gather_form() const { return solids_.empty(); }
 
   static constexpr std::uint64_t ghost_bit = std::uint64_t{1} << 62;
 
@@ -231,20 +237,15 @@ class Solver {
     begin_refresh(group);
     end_refresh();
   }
-  // Gather form (no solids), the fluid at positions qs[0..nq) of fluid_idx_ (null qs: 0..nq).
-  template <bool Delta, bool Shift>
+  // The fluid at positions qs[0..nq) of fluid_idx_ (null qs: 0..nq); Solids: also the fluid's
+  // force and torque on each solid (force_, torque_).
+  template <bool Delta, bool Shift, bool Solids>
   void force_pass(const std::uint32_t* qs, std::size_t nq, double& max_a2);
-  void density_gradient_scatter();  // half list, scatter (with solids)
   void density_gradient_gather(const std::uint32_t* qs, std::size_t nq);  // full lists, gather, threaded
   void compute_volumes(int part);  // volume_: 0 the state_ready_ particles, 1 the others, 2 all
   // The parts of the gather form's passes around the halo refreshes (compute_rates), at a build.
   void split_for_overlap();
-  void build_half_list();           // the half Verlet list of the scatter form
   void build_gather_lists();        // the full Verlet list of every owned fluid particle
-  template <bool Delta, bool Shift>
-  void force_pass_solids();  // force_pass and the fluid's force on each solid (solver_solids.cpp)
-  template <bool Delta, bool Shift>
-  void force_pass_dispatch();
   template <class Fn>
   void for_each_neighbour_range(std::uint32_t cell, Fn&& fn) const;
   // fn(j) for every fluid particle (owned or halo) in the stencil of `cell`, in canonical order,
@@ -305,10 +306,7 @@ class Solver {
   std::vector<double> rho0_, drho_, lambda_;
   std::vector<double> volume_;  // m/ρ of every local particle, per stage
   std::vector<std::uint8_t> near_surface_;
-  // pairs (k, j), j after k, within the support: nbr_j_/nbr_r_[nbr_off_[k] .. nbr_off_[k+1])
-  std::vector<std::uint32_t> nbr_off_, nbr_j_;
-  std::vector<std::uint32_t> verlet_off_, verlet_j_;  // half list per step, radius support + skin
-  // Gather form: the full Verlet list of owned fluid particle fluid_idx_[q] is
+  // The full Verlet list of owned fluid particle fluid_idx_[q] is
   // gl_j_[gl_off_[q] .. gl_off_[q+1]), every local particle within support + skin but itself, in
   // ascending storage order (the canonical order). Each pass finds the pairs within the support.
   std::vector<std::uint32_t> gl_off_, gl_j_;
@@ -326,8 +324,6 @@ class Solver {
   std::vector<std::uint8_t> state_ready_;  // per local particle, see split_for_overlap
   bool state_in_flight_ = false;           // step() began a state refresh; compute_rates ends it
   std::vector<std::array<double, D>> probes_;  // pressure gauge positions
-  std::vector<double> acc_a_, acc_f_;                // pair-pass accumulators, particle-major
-  std::vector<double> nbr_r_;  // the scatter form's distances, beside nbr_j_
 
   std::vector<GhostNode<D>> ghosts_;  // by ghost gid
   std::vector<std::uint32_t> fluid_idx_, ghost_idx_, halo_ghost_idx_;  // owned fluid, owned ghosts, halo ghosts
@@ -356,6 +352,12 @@ class Solver {
   std::vector<std::uint16_t> sg_solid_;
   std::vector<std::int32_t> solid_of_;     // per local particle: its solid, -1 if none
   std::vector<std::uint32_t> solid_local_;  // local solid ghosts (owned and halo) of the last sort
+  // at the last list build, per solid: its translation and turn, and its reach (keep_lists)
+  std::vector<std::array<double, 3>> solid_d_build_;
+  std::vector<double> solid_theta_build_, solid_reach_;
+  void record_solid_build();
+  std::vector<std::uint8_t> near_solid_q_;  // per owned fluid (position q): its list holds a solid's ghost
+  double solid_displacement() const;
   std::vector<ExactSum> force_;             // see solid_force()
   std::vector<ExactSum> torque_;            // see solid_torque()
   std::vector<std::array<double, 3>> stage_ref_;  // per solid: reference point at the stage (torque arm)

@@ -21,139 +21,6 @@ constexpr double surface_lambda = 0.75;  // as in solver_internal.hpp (Marrone e
 constexpr double visc_eps = 0.01;        // as in solver_internal.hpp
 }  // namespace
 
-// solver.cpp's force_pass with the fluid's force on each solid summed pair by pair.
-template <int D>
-template <bool Delta, bool Shift>
-void Solver<D>::force_pass_solids() {
-  constexpr bool Solids = true;
-  const Kernel<D> K = kernel_;
-  const std::size_t n = rho_.size();
-  const double* Vol = volume_.data();
-  const double alpha_h_c = p_.alpha * p_.h * p_.c0;
-  const double eps_h2 = visc_eps * p_.h * p_.h;
-  const double delta_h_c = p_.delta * p_.h * p_.c0;
-  const double inv_W_dx = 1.0 / K.value(p_.dx);
-  std::array<const double*, D> X, U, Gr;
-  for (int a = 0; a < D; ++a) {
-    X[a] = x_[a].data();
-    U[a] = u_[a].data();
-    Gr[a] = grad_[a].data();
-  }
-  const double* R = rho_.data();
-  const double* P = pres_.data();
-  const double* Lam = lambda_.data();
-  // Accumulators, particle-major: pressure term (before 1/ρ), viscous term, shifting ∇C,
-  // divergence (before ρ), δ diffusion (before δ h c), near-surface flag.
-  constexpr int NF = 3 * D + 3;
-  constexpr int AP = 0, AV = D, SH = 2 * D, DIV = 3 * D, DIF = 3 * D + 1, NEAR = 3 * D + 2;
-  acc_f_.assign(n * NF, 0.0);
-  double* A = acc_f_.data();
-  const std::uint32_t* NJ = nbr_j_.data();
-  const double* NR = nbr_r_.data();
-  const double* M = mass_.data();
-  const std::int32_t* SO = Solids ? solid_of_.data() : nullptr;
-  if constexpr (Solids) {
-    force_.assign(solids_.size() * D, ExactSum{});
-    torque_.assign(solids_.size(), ExactSum{});
-  }
-  const std::array<double, 3>* REF = stage_ref_.data();
-  for (std::size_t k = 0; k < n; ++k) {
-    if (nbr_off_[k] == nbr_off_[k + 1]) continue;
-    double ak[NF];
-    for (int c = 0; c < NF; ++c) ak[c] = A[k * NF + c];
-    double xk[D], uk[D], gk[D];
-    for (int a = 0; a < D; ++a) {
-      xk[a] = X[a][k];
-      uk[a] = U[a][k];
-      gk[a] = Gr[a][k];
-    }
-    const double rho_k = R[k], p_k = P[k], V_k = Vol[k];
-    const bool surface_k = Lam[k] < surface_lambda;
-    for (std::uint32_t m = nbr_off_[k]; m < nbr_off_[k + 1]; ++m) {
-      const std::uint32_t j = NJ[m];
-      const double rr = NR[m];
-      double r[D];  // r_kj
-      for (int a = 0; a < D; ++a) r[a] = xk[a] - X[a][j];
-      const double r2 = rr * rr;
-      const double F = K.grad_factor(rr);
-      const double V_j = Vol[j];
-      double ur = 0;  // u_kj · r_kj, the same for (j, k)
-      for (int a = 0; a < D; ++a) ur += (uk[a] - U[a][j]) * r[a];
-      double* aj = &A[static_cast<std::size_t>(j) * NF];
-      // k gets the terms with V_j along r_kj, j those with V_k along r_jk = -r_kj.
-      const double cpk = terms::pressure(p_k, P[j], F, V_j), cpj = terms::pressure(P[j], p_k, F, V_k);
-      const double cvk = terms::viscosity(alpha_h_c, ur, r2, eps_h2, F, V_j);
-      const double cvj = terms::viscosity(alpha_h_c, ur, r2, eps_h2, F, V_k);
-      ak[DIV] += terms::divergence(ur, F, V_j);
-      aj[DIV] += terms::divergence(ur, F, V_k);
-      if constexpr (Delta) {
-        double gr = 0;
-        for (int a = 0; a < D; ++a) gr += (gk[a] + Gr[a][j]) * r[a];
-        ak[DIF] += terms::density_diffusion(rho_k, R[j], gr, F, V_j);
-        aj[DIF] += terms::density_diffusion(R[j], rho_k, -gr, F, V_k);
-      }
-      double csk = 0, csj = 0;
-      if constexpr (Shift) {
-        const double W = K.value(rr);
-        csk = terms::shifting(W, inv_W_dx, F, V_j);
-        csj = terms::shifting(W, inv_W_dx, F, V_k);
-        if (Lam[j] < surface_lambda) ak[NEAR] = 1;
-        if (surface_k) aj[NEAR] = 1;
-      }
-      if constexpr (Solids) {
-        // The fluid's force on a solid: minus the pressure and viscous force its ghost exerts on
-        // the fluid particle of the pair (Newton's third law), pair by pair, summed exactly. A
-        // pair with a ghost is kept only on the rank that owns its fluid particle, so each pair
-        // counts once over the ranks.
-        // The torque about the solid's reference point at the stage: the pair force applied at
-        // the ghost, (x_g - c) × f (z component).
-        if (SO[j] >= 0) {  // k fluid, j ghost: the force on k is m_k (cpk / ρ_k + cvk) r_kj
-          const double c = -(Vol[k] * cpk + M[k] * cvk);
-          const auto so = static_cast<std::size_t>(SO[j]);
-          ExactSum* f = &force_[so * D];
-          for (int a = 0; a < D; ++a) f[a].add(c * r[a]);
-          torque_[so].add((X[0][j] - REF[so][0]) * (c * r[1]) - (X[1][j] - REF[so][1]) * (c * r[0]));
-        } else if (SO[k] >= 0) {  // k ghost, j fluid: the force on j is -m_j (cpj / ρ_j + cvj) r_kj
-          const double c = Vol[j] * cpj + M[j] * cvj;
-          const auto so = static_cast<std::size_t>(SO[k]);
-          ExactSum* f = &force_[so * D];
-          for (int a = 0; a < D; ++a) f[a].add(c * r[a]);
-          torque_[so].add((xk[0] - REF[so][0]) * (c * r[1]) - (xk[1] - REF[so][1]) * (c * r[0]));
-        }
-      }
-      for (int a = 0; a < D; ++a) {
-        ak[AP + a] += cpk * r[a];
-        aj[AP + a] -= cpj * r[a];
-        ak[AV + a] += cvk * r[a];
-        aj[AV + a] -= cvj * r[a];
-        if constexpr (Shift) {
-          ak[SH + a] += csk * r[a];
-          aj[SH + a] -= csj * r[a];
-        }
-      }
-    }
-    for (int c = 0; c < NF; ++c) A[k * NF + c] = ak[c];
-  }
-  double max_acc = 0;
-  for (std::size_t q = 0; q < fluid_idx_.size(); ++q) {
-    const std::uint32_t i = fluid_idx_[q];
-    const double* ai = &A[static_cast<std::size_t>(i) * NF];
-    const double rho_i = R[i];
-    double a2 = 0;
-    for (int a = 0; a < D; ++a) {
-      const double acc = ai[AP + a] / rho_i + ai[AV + a] + p_.gravity[a];
-      acc_[a][q] = acc;
-      a2 += acc * acc;
-      if constexpr (Shift) shift_[a][q] = ai[SH + a];
-    }
-    if constexpr (Shift) near_surface_[q] = ai[NEAR] != 0;
-    max_acc = std::max(max_acc, a2);
-    drho_[q] = rho_i * ai[DIV] + (Delta ? delta_h_c * ai[DIF] : 0.0);
-  }
-  max_acc_ = std::sqrt(max_acc);
-}
-
-
 template <int D>
 void Solver<D>::build_solid_ghosts(int layers) {
   const double dx = p_.dx;
@@ -224,73 +91,22 @@ bool Solver<D>::near_solid(const double* rec) const {
 
 template <int D>
 void Solver<D>::ghost_pass_solids() {
-  const Kernel<D> K = kernel_;  // a local copy: stores through array pointers cannot alias it
-  using Mat = Eigen::Matrix<double, D + 1, D + 1>;
-  using Vec = Eigen::Matrix<double, D + 1, 1>;
-  const double s2 = kernel_.support * kernel_.support;
-  const double inv_h = 1.0 / p_.h;
   const double c2 = p_.c0 * p_.c0;
-  const double* M = mass_.data();
   std::vector<geom::Placement> placed;  // per solid: its rotation (free bodies, issue 14)
   for (std::size_t s = 0; s < solids_.size(); ++s)
     placed.emplace_back(solid_ref0_[s], kin_[s].d, kin_[s].theta);
+  // Each active ghost from its own node's list: threaded, the same bits for any thread count.
+#pragma omp parallel for schedule(runtime)  // static unless OMP_SCHEDULE says otherwise (run_case)
   for (std::size_t q = 0; q < ghost_active_.size(); ++q) {
     const std::uint32_t g = ghost_active_[q];
     const GhostNode<D>& gn = ghosts_[static_cast<std::size_t>(ghost_ref_[g])];
     const std::int32_t sref = ghost_ref_[g] - static_cast<std::int32_t>(first_solid_ghost_);  // < 0: the tank's
-    // A = Σ w d dᵀ, F = Σ w d [ρ, u]ᵀ (one column per field), d = (1, (x_j - node)/h).
-    Mat A = Mat::Zero();
-    Mat F = Mat::Zero();
-    double lo[D + 1], hi[D + 1];  // range of each field over the node's neighbours
-    for (int c = 0; c <= D; ++c) {
-      lo[c] = std::numeric_limits<double>::infinity();
-      hi[c] = -std::numeric_limits<double>::infinity();
-    }
-    int count = 0;
-    for (std::uint32_t m = gnode_off_[q]; m < gnode_off_[q + 1]; ++m) {
-      const std::uint32_t j = gnode_j_[m];
-      Vec d;
-      d(0) = 1;
-      double r2 = 0;
-      for (int a = 0; a < D; ++a) {
-        const double da = x_[a][j] - gn.node[a];
-        r2 += da * da;
-        d(a + 1) = da * inv_h;
-      }
-      if (r2 >= s2) continue;
-      const double w = K.value(std::sqrt(r2)) * M[j] / rho_[j];
-      Vec f;
-      f(0) = rho_[j];
-      for (int a = 0; a < D; ++a) f(a + 1) = u_[a][j];
-      for (int c = 0; c <= D; ++c) {
-        lo[c] = std::min(lo[c], f(c));
-        hi[c] = std::max(hi[c], f(c));
-      }
-      A.noalias() += w * d * d.transpose();
-      F.noalias() += (w * d) * f.transpose();
-      ++count;
-    }
-    double rho_n = p_.rho0;
-    std::array<double, D> u_n{}, grad_n{};
-    if (count > 0) {
-      // Shepard values: the first row of F over Σw.
-      rho_n = F(0, 0) / A(0, 0);
-      for (int a = 0; a < D; ++a) u_n[a] = F(0, a + 1) / A(0, 0);
-      // Linear MLS (exact for linear fields) when the node is well surrounded and the fit
-      // interpolates: a density outside the range of the data it came from is an extrapolation
-      // (a thin film on the wall, a splash) and keeps the Shepard value, with no gradient.
-      // Velocities are clamped to their data range for the same reason.
-      Eigen::LDLT<Mat> ldlt(A);
-      if (count > D + 2 && ldlt.info() == Eigen::Success && ldlt.rcond() > 1e-4) {
-        const Mat C = ldlt.solve(F);  // column c: value and scaled gradient of field c
-        const double tol = 1e-9 * p_.rho0;
-        if (C(0, 0) >= lo[0] - tol && C(0, 0) <= hi[0] + tol) {
-          rho_n = C(0, 0);
-          for (int a = 0; a < D; ++a) grad_n[a] = C(a + 1, 0) * inv_h;
-        }
-        for (int a = 0; a < D; ++a) u_n[a] = std::clamp(C(0, a + 1), lo[a + 1], hi[a + 1]);
-      }
-    }
+    // The node's values, as for the tank's ghosts (walls.cpp).
+    const NodeFit<D> fit = node_fit(q, g, gn);
+    const int count = fit.count;
+    const double rho_n = fit.rho;
+    std::array<double, D> u_n = fit.u;
+    const std::array<double, D>& grad_n = fit.grad;
     // Pressure: the node's value plus the hydrostatic increment to the ghost (Marrone 2011),
     // i.e. ∂p/∂n = ρ g·n at the wall; at a moving solid ∂p/∂n = ρ (g - a_wall)·n.
     const std::size_t sid = sref >= 0 ? sg_solid_[static_cast<std::size_t>(sref)] : 0;
@@ -385,6 +201,48 @@ double Solver<D>::solid_speed2() const {
     }
   }
   return umax2;
+}
+
+template <int D>
+void Solver<D>::record_solid_build() {
+  // Where each solid stood at the list build (place_solids has just put it at the run's time), and
+  // its reach: the farthest corner of its bounds from its reference point (its ghosts lie inside).
+  near_solid_q_.assign(fluid_idx_.size(), 0);
+  if (!solids_.empty())
+    for (std::size_t q = 0; q < fluid_idx_.size(); ++q)
+      for (std::uint32_t m = gl_off_[q]; m < gl_off_[q + 1] && !near_solid_q_[q]; ++m) near_solid_q_[q] = solid_of_[gl_j_[m]] >= 0;
+  solid_d_build_.clear();
+  solid_theta_build_.clear();
+  solid_reach_.clear();
+  for (std::size_t s = 0; s < solids_.size(); ++s) {
+    solid_d_build_.push_back(kin_[s].d);
+    solid_theta_build_.push_back(kin_[s].theta);
+    const io::Box b = geom::bounds(solids_[s], D);
+    double R2 = 0;
+    for (int a = 0; a < D; ++a) {
+      const auto k = static_cast<std::size_t>(a);
+      const double e = std::max(std::abs(b.min[k] - solid_ref0_[s][k]), std::abs(b.max[k] - solid_ref0_[s][k]));
+      R2 += e * e;
+    }
+    solid_reach_.push_back(std::sqrt(R2));
+  }
+}
+
+template <int D>
+double Solver<D>::solid_displacement() const {
+  // The farthest any solid ghost or node has moved since the build: the translation plus the
+  // turn times the reach.
+  double dmax = 0;
+  for (std::size_t s = 0; s < solids_.size(); ++s) {
+    double d2 = 0;
+    for (int a = 0; a < D; ++a) {
+      const auto k = static_cast<std::size_t>(a);
+      const double e = kin_[s].d[k] - solid_d_build_[s][k];
+      d2 += e * e;
+    }
+    dmax = std::max(dmax, std::sqrt(d2) + std::abs(kin_[s].theta - solid_theta_build_[s]) * solid_reach_[s]);
+  }
+  return dmax;
 }
 
 template <int D>
@@ -602,14 +460,6 @@ template void Solver<3>::stop_bodies_at_walls();
 template void Solver<2>::restore_bodies(const std::vector<rigid::State>&, const std::vector<rigid::Rates>&);
 template void Solver<3>::restore_bodies(const std::vector<rigid::State>&, const std::vector<rigid::Rates>&);
 
-template void Solver<2>::force_pass_solids<false, false>();
-template void Solver<2>::force_pass_solids<false, true>();
-template void Solver<2>::force_pass_solids<true, false>();
-template void Solver<2>::force_pass_solids<true, true>();
-template void Solver<3>::force_pass_solids<false, false>();
-template void Solver<3>::force_pass_solids<false, true>();
-template void Solver<3>::force_pass_solids<true, false>();
-template void Solver<3>::force_pass_solids<true, true>();
 
 template void Solver<2>::build_solid_ghosts(int);
 template bool Solver<2>::covers_fluid(const double*, const long*) const;
@@ -617,6 +467,8 @@ template bool Solver<2>::near_solid(const double*) const;
 template void Solver<2>::ghost_pass_solids();
 template double Solver<2>::solid_speed2() const;
 template void Solver<2>::index_solid_ghosts();
+template void Solver<2>::record_solid_build();
+template double Solver<2>::solid_displacement() const;
 template void Solver<2>::place_solids(double, bool);
 template void Solver<2>::keep_outside_solids(double);
 template void Solver<2>::apply_sponge(double);
@@ -627,6 +479,8 @@ template bool Solver<3>::near_solid(const double*) const;
 template void Solver<3>::ghost_pass_solids();
 template double Solver<3>::solid_speed2() const;
 template void Solver<3>::index_solid_ghosts();
+template void Solver<3>::record_solid_build();
+template double Solver<3>::solid_displacement() const;
 template void Solver<3>::place_solids(double, bool);
 template void Solver<3>::keep_outside_solids(double);
 template void Solver<3>::apply_sponge(double);

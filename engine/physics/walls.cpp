@@ -86,12 +86,13 @@ void Solver<D>::ghost_pass() {
 // interpolated from its own list, four neighbours at a time. ghost_pass_solids is the same
 // interpolation with the solids' wall conditions, in the scatter form's scalar order.
 template <int D>
-void Solver<D>::ghost_pass_tank(const std::uint32_t* qs, std::size_t nq) {
+NodeFit<D> Solver<D>::node_fit(std::size_t q, std::uint32_t g, const GhostNode<D>& gn) const {
+  // The fluid's density, velocity and density gradient at active ghost q's node, from the node's
+  // list: linear MLS (Marrone et al. 2011), with the Shepard values where it would extrapolate.
   const Kernel<D> K = kernel_;  // a local copy: stores through array pointers cannot alias it
   using Mat = Eigen::Matrix<double, D + 1, D + 1>;
   const double s2 = kernel_.support * kernel_.support;
   const double inv_h = 1.0 / p_.h;
-  const double c2 = p_.c0 * p_.c0;
   const double* M = mass_.data();
   const double* Rho = rho_.data();
   std::array<const double*, D> X, U;
@@ -101,6 +102,95 @@ void Solver<D>::ghost_pass_tank(const std::uint32_t* qs, std::size_t nq) {
   }
   using lanes::vd;
   using lanes::vm;
+  // A = Σ w d dᵀ, F = Σ w d [ρ, u]ᵀ (one column per field), d = (1, (x_j - node)/h), summed
+  // four neighbours at a time (physics/lanes.hpp): A's upper triangle, F, and the range of each
+  // field over the node's neighbours.
+  constexpr int E = D + 1, NA = E * (E + 1) / 2;
+  vd Al[NA], Fl[E * E], lo[E], hi[E];
+  for (int c = 0; c < NA; ++c) Al[c] = lanes::splat(0);
+  for (int c = 0; c < E * E; ++c) Fl[c] = lanes::splat(0);
+  for (int c = 0; c < E; ++c) {
+    lo[c] = lanes::splat(std::numeric_limits<double>::infinity());
+    hi[c] = lanes::splat(-std::numeric_limits<double>::infinity());
+  }
+  vd counted = lanes::splat(0);
+  auto block = [&](const std::uint32_t* jj, vm valid) {
+    vd d[E];
+    d[0] = lanes::splat(1);
+    vd r2 = lanes::splat(0);
+    for (int a = 0; a < D; ++a) {
+      const vd da = lanes::gather(X[a], jj) - gn.node[a];
+      r2 += da * da;
+      d[a + 1] = da * inv_h;
+    }
+    const vm in = valid & (r2 < s2);
+    if (!lanes::any(in)) return;
+    const vd rho_j = lanes::gather(Rho, jj);
+    const vd w = lanes::select(in, lanes::value(K, lanes::sqrt(r2)) * lanes::gather(M, jj) / rho_j, lanes::splat(0));
+    vd f[E];
+    f[0] = rho_j;
+    for (int a = 0; a < D; ++a) f[a + 1] = lanes::gather(U[a], jj);
+    for (int c = 0; c < E; ++c) {
+      lo[c] = lanes::select(in & (f[c] < lo[c]), f[c], lo[c]);
+      hi[c] = lanes::select(in & (f[c] > hi[c]), f[c], hi[c]);
+    }
+    int c = 0;
+    for (int a = 0; a < E; ++a) {
+      const vd wd = w * d[a];
+      for (int b = a; b < E; ++b, ++c) Al[c] += wd * d[b];
+      for (int b = 0; b < E; ++b) Fl[a * E + b] += wd * f[b];
+    }
+    counted += lanes::select(in, lanes::splat(1), lanes::splat(0));
+  };
+  lanes::for_each_block(gnode_j_.data(), gnode_off_[q], gnode_off_[q + 1], g, block);
+  Mat A, F;
+  double lo_s[E], hi_s[E];
+  {
+    int c = 0;
+    for (int a = 0; a < E; ++a) {
+      for (int b2 = a; b2 < E; ++b2, ++c) A(a, b2) = A(b2, a) = lanes::sum(Al[c]);
+      for (int b2 = 0; b2 < E; ++b2) F(a, b2) = lanes::sum(Fl[a * E + b2]);
+      lo_s[a] = std::min(std::min(lo[a][0], lo[a][1]), std::min(lo[a][2], lo[a][3]));
+      hi_s[a] = std::max(std::max(hi[a][0], hi[a][1]), std::max(hi[a][2], hi[a][3]));
+    }
+  }
+  const int count = static_cast<int>(lanes::sum(counted));
+  const double* lo_v = lo_s;
+  const double* hi_v = hi_s;
+  double rho_n = p_.rho0;
+  std::array<double, D> u_n{}, grad_n{};
+  if (count > 0) {
+    // Shepard values: the first row of F over Σw.
+    rho_n = F(0, 0) / A(0, 0);
+    for (int a = 0; a < D; ++a) u_n[a] = F(0, a + 1) / A(0, 0);
+    // Linear MLS (exact for linear fields) when the node is well surrounded and the fit
+    // interpolates: a density outside the range of the data it came from is an extrapolation
+    // (a thin film on the wall, a splash) and keeps the Shepard value, with no gradient.
+    // Velocities are clamped to their data range for the same reason.
+    // A is (D+1) x (D+1): its closed-form inverse, and the exact reciprocal condition number
+    // 1 / (|A|_1 |A^-1|_1) (an LDLT with Eigen's estimate of it cost a tenth of a 3D step).
+    if (count > D + 2) {
+      const Mat Ai = A.inverse();
+      const double rc = 1.0 / (A.cwiseAbs().colwise().sum().maxCoeff() * Ai.cwiseAbs().colwise().sum().maxCoeff());
+      if (rc > 1e-4) {  // false for a singular A (an infinite or NaN inverse)
+        // C = A^-1 F, column c: value and scaled gradient of field c. The density's column
+        // (value and gradient) and the velocities' values are used.
+        const Eigen::Matrix<double, D + 1, 1> c0 = Ai * F.col(0);
+        const double tol = 1e-9 * p_.rho0;
+        if (c0(0) >= lo_v[0] - tol && c0(0) <= hi_v[0] + tol) {
+          rho_n = c0(0);
+          for (int a = 0; a < D; ++a) grad_n[a] = c0(a + 1) * inv_h;
+        }
+        for (int a = 0; a < D; ++a) u_n[a] = std::clamp(Ai.row(0).dot(F.col(a + 1)), lo_v[a + 1], hi_v[a + 1]);
+      }
+    }
+  }
+  return {rho_n, u_n, grad_n, count};
+}
+
+template <int D>
+void Solver<D>::ghost_pass_tank(const std::uint32_t* qs, std::size_t nq) {
+  const double c2 = p_.c0 * p_.c0;
   // Each active ghost from its own node's list: the same bits for any thread count, and for any
   // split of the active ghosts into parts (qs: positions in ghost_active_; null: all of them).
 #pragma omp parallel for schedule(runtime)  // static unless OMP_SCHEDULE says otherwise (run_case)
@@ -108,89 +198,11 @@ void Solver<D>::ghost_pass_tank(const std::uint32_t* qs, std::size_t nq) {
     const std::size_t q = qs ? qs[k] : k;
     const std::uint32_t g = ghost_active_[q];
     const GhostNode<D>& gn = ghosts_[static_cast<std::size_t>(ghost_ref_[g])];
-    // A = Σ w d dᵀ, F = Σ w d [ρ, u]ᵀ (one column per field), d = (1, (x_j - node)/h), summed
-    // four neighbours at a time (physics/lanes.hpp): A's upper triangle, F, and the range of each
-    // field over the node's neighbours.
-    constexpr int E = D + 1, NA = E * (E + 1) / 2;
-    vd Al[NA], Fl[E * E], lo[E], hi[E];
-    for (int c = 0; c < NA; ++c) Al[c] = lanes::splat(0);
-    for (int c = 0; c < E * E; ++c) Fl[c] = lanes::splat(0);
-    for (int c = 0; c < E; ++c) {
-      lo[c] = lanes::splat(std::numeric_limits<double>::infinity());
-      hi[c] = lanes::splat(-std::numeric_limits<double>::infinity());
-    }
-    vd counted = lanes::splat(0);
-    auto block = [&](const std::uint32_t* jj, vm valid) {
-      vd d[E];
-      d[0] = lanes::splat(1);
-      vd r2 = lanes::splat(0);
-      for (int a = 0; a < D; ++a) {
-        const vd da = lanes::gather(X[a], jj) - gn.node[a];
-        r2 += da * da;
-        d[a + 1] = da * inv_h;
-      }
-      const vm in = valid & (r2 < s2);
-      if (!lanes::any(in)) return;
-      const vd rho_j = lanes::gather(Rho, jj);
-      const vd w = lanes::select(in, lanes::value(K, lanes::sqrt(r2)) * lanes::gather(M, jj) / rho_j, lanes::splat(0));
-      vd f[E];
-      f[0] = rho_j;
-      for (int a = 0; a < D; ++a) f[a + 1] = lanes::gather(U[a], jj);
-      for (int c = 0; c < E; ++c) {
-        lo[c] = lanes::select(in & (f[c] < lo[c]), f[c], lo[c]);
-        hi[c] = lanes::select(in & (f[c] > hi[c]), f[c], hi[c]);
-      }
-      int c = 0;
-      for (int a = 0; a < E; ++a) {
-        const vd wd = w * d[a];
-        for (int b = a; b < E; ++b, ++c) Al[c] += wd * d[b];
-        for (int b = 0; b < E; ++b) Fl[a * E + b] += wd * f[b];
-      }
-      counted += lanes::select(in, lanes::splat(1), lanes::splat(0));
-    };
-    lanes::for_each_block(gnode_j_.data(), gnode_off_[q], gnode_off_[q + 1], g, block);
-    Mat A, F;
-    double lo_s[E], hi_s[E];
-    {
-      int c = 0;
-      for (int a = 0; a < E; ++a) {
-        for (int b2 = a; b2 < E; ++b2, ++c) A(a, b2) = A(b2, a) = lanes::sum(Al[c]);
-        for (int b2 = 0; b2 < E; ++b2) F(a, b2) = lanes::sum(Fl[a * E + b2]);
-        lo_s[a] = std::min(std::min(lo[a][0], lo[a][1]), std::min(lo[a][2], lo[a][3]));
-        hi_s[a] = std::max(std::max(hi[a][0], hi[a][1]), std::max(hi[a][2], hi[a][3]));
-      }
-    }
-    const int count = static_cast<int>(lanes::sum(counted));
-    const double* lo_v = lo_s;
-    const double* hi_v = hi_s;
-    double rho_n = p_.rho0;
-    std::array<double, D> u_n{}, grad_n{};
-    if (count > 0) {
-      // Shepard values: the first row of F over Σw.
-      rho_n = F(0, 0) / A(0, 0);
-      for (int a = 0; a < D; ++a) u_n[a] = F(0, a + 1) / A(0, 0);
-      // Linear MLS (exact for linear fields) when the node is well surrounded and the fit
-      // interpolates: a density outside the range of the data it came from is an extrapolation
-      // (a thin film on the wall, a splash) and keeps the Shepard value, with no gradient.
-      // Velocities are clamped to their data range for the same reason.
-      // A is (D+1) x (D+1): its closed-form inverse, and the exact reciprocal condition number
-      // 1 / (|A|_1 |A^-1|_1) (an LDLT with Eigen's estimate of it cost a tenth of a 3D step).
-      if (count > D + 2) {
-        const Mat Ai = A.inverse();
-        const double rc = 1.0 / (A.cwiseAbs().colwise().sum().maxCoeff() * Ai.cwiseAbs().colwise().sum().maxCoeff());
-        if (rc > 1e-4) {  // false for a singular A (an infinite or NaN inverse)
-          // C = A^-1 F, column c: value and scaled gradient of field c. The density's column
-          // (value and gradient) and the velocities' values are used.
-          const Eigen::Matrix<double, D + 1, 1> c0 = Ai * F.col(0);
-          const double tol = 1e-9 * p_.rho0;
-          if (c0(0) >= lo_v[0] - tol && c0(0) <= hi_v[0] + tol) {
-            rho_n = c0(0);
-            for (int a = 0; a < D; ++a) grad_n[a] = c0(a + 1) * inv_h;
-          }
-          for (int a = 0; a < D; ++a) u_n[a] = std::clamp(Ai.row(0).dot(F.col(a + 1)), lo_v[a + 1], hi_v[a + 1]);
-        }
-      }
-    }
+    const NodeFit<D> fit = node_fit(q, g, gn);
+    const int count = fit.count;
+    const double rho_n = fit.rho;
+    const std::array<double, D>& u_n = fit.u;
+    const std::array<double, D>& grad_n = fit.grad;
     // Pressure: the node's value plus the hydrostatic increment to the ghost (Marrone 2011),
     // i.e. ∂p/∂n = ρ g·n at the wall.
     double dp = 0;
@@ -272,12 +284,14 @@ double Solver<D>::halo_width_of(std::size_t i) const {
 template void Solver<2>::select_active_ghosts();
 template void Solver<2>::ghost_pass();
 template void Solver<2>::ghost_pass_tank(const std::uint32_t*, std::size_t);
+template NodeFit<2> Solver<2>::node_fit(std::size_t, std::uint32_t, const GhostNode<2>&) const;
 template void Solver<2>::keep_inside_walls();
 template double Solver<2>::halo_width() const;
 template double Solver<2>::halo_width_of(std::size_t) const;
 template void Solver<3>::select_active_ghosts();
 template void Solver<3>::ghost_pass();
 template void Solver<3>::ghost_pass_tank(const std::uint32_t*, std::size_t);
+template NodeFit<3> Solver<3>::node_fit(std::size_t, std::uint32_t, const GhostNode<3>&) const;
 template void Solver<3>::keep_inside_walls();
 template double Solver<3>::halo_width() const;
 template double Solver<3>::halo_width_of(std::size_t) const;

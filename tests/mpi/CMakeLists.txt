@@ -181,6 +181,10 @@ sph_solid_identity_test(mpi_identity_solids_auto_2d 3)
 sph_solid_identity_test(mpi_identity_solids_under_boxes_2d 4 --set decomposition.grid=[2,2] --set decomposition.bounds.x=[3.9] --set decomposition.bounds.y=[0.4])
 sph_solid_identity_test(mpi_lb_solids_particles_2d 3 ${SPH_LB} --set load_balance.measure=particles --set load_balance.initial=true)
 sph_solid_identity_test(mpi_lb_solids_time_2d 2 ${SPH_LB} --set load_balance.measure=time)
+# Threads with solids (the gather form with the solids' force sums, since 2026-12-24): any thread
+# count, with and without ranks, gives the 1 x 1 bits.
+sph_solid_identity_test(mpi_threads2_solids_2d 1 --threads 2)
+sph_solid_identity_test(mpi_threads3_solids_through_gate_2d 2 --threads 3 --set decomposition.grid=[2,1] --set decomposition.bounds.x=[2.06])
 
 # Free rigid bodies (issue 14): wedge_entry_2d coarse, the wedge (vertical translation only) and a
 # free box with all 3 degrees of freedom (thrown in spinning), 40 ms. The fluid's force and torque
@@ -206,6 +210,8 @@ sph_free_identity_test(mpi_identity_free_auto_2d 3)
 sph_free_identity_test(mpi_identity_free_surface_2d 4 --set decomposition.grid=[2,2] --set decomposition.bounds.x=[0.65] --set decomposition.bounds.y=[1.45])
 sph_free_identity_test(mpi_lb_free_particles_2d 3 ${SPH_LB} --set load_balance.measure=particles --set load_balance.initial=true)
 sph_free_identity_test(mpi_lb_free_time_2d 2 ${SPH_LB} --set load_balance.measure=time)
+sph_free_identity_test(mpi_threads2_free_2d 1 --threads 2)
+sph_free_identity_test(mpi_threads3_free_through_keel_2d 2 --threads 3 --set decomposition.grid=[2,1] --set decomposition.bounds.x=[1.5])
 
 # The snapshot unit tests adapt to the MPI size: at 2 and 3 ranks the rows are scattered over the
 # ranks and exchanged into blocks of ids before the write (io/snapshot.cpp), which 1 rank never does.

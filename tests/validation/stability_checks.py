@@ -169,8 +169,12 @@ def wall_profile(engine, work):
     # The pressure along the right wall after the impact, at five heights, so that a profile right
     # at one sensor only cannot pass: Buchner's experiment at ~0.2H, the independent WCSPH solution
     # at 0.01H and 0.267H, and the shape between them (falling with height, steeper than
-    # hydrostatic where the floor flow turns up the wall). H/dx = 25 to t sqrt(g/H) = 5.2.
-    rc, _ = run(engine, DAM, f"{work}/profile", ["particle_spacing=0.04", "time.end=1.65", "output.gauge_interval=0.002",
+    # hydrostatic where the floor flow turns up the wall). H/dx = 50 to t sqrt(g/H) = 5.2 (23 s here):
+    # at H/dx = 25 the 0.01H sensor lies a quarter spacing above the floor and its plateau moved
+    # 1.08-1.17 with rounding alone (builds that differ in the order of the pair sums, and time.cfl
+    # 0.1999-0.2003: 1.091, 1.136, 1.114, 1.102); at H/dx = 50 it reads 1.039 and 1.049 (cfl 0.2 and
+    # 0.2001).
+    rc, _ = run(engine, DAM, f"{work}/profile", ["particle_spacing=0.02", "time.end=1.65", "output.gauge_interval=0.002",
                                                 "output.snapshot_interval=0"])
     m = metrics.run_metrics(f"{work}/profile")
     prof = m.get("profile", [])
@@ -184,17 +188,13 @@ def wall_profile(engine, work):
     ok &= check(all(a[1] > b[1] for a, b in zip(prof, prof[1:])), "the plateau falls with height at every sensor")
     ok &= check(abs(m["plateau_019H"] - m["plateau_buchner"]) < 0.05,
                 f"0.19H: {m['plateau_019H']:.3f} within 0.05 of Buchner's {m['plateau_buchner']:.3f}")
-    # measured at H/dx = 25: 1.08-1.14 and 0.33-0.34 (H/dx = 50: 1.04 and 0.33). The 0.01H sensor lies
-    # a quarter spacing above the floor, and its plateau moves by rounding alone: builds that differ
-    # only in the order of the pair sums (issue 15's four-lane passes, the MLS by the closed-form
-    # inverse) gave 1.083, 1.113, 1.120, 1.139 and 1.129, so its bound is 0.2, not 0.15. The changes
-    # of model that the issue-19 experiments tried still fail it (no shifting 1.30, no-slip 0.67).
-    for key, tol in (("plateau_001H", 0.2), ("plateau_0267H", 0.08)):
+    # measured at H/dx = 50: 1.04-1.05 and 0.33 (2026-12-24)
+    for key, tol in (("plateau_001H", 0.15), ("plateau_0267H", 0.08)):
         ok &= check(abs(m[key] - WCSPH_PLATEAU[key]) < tol,
                     f"{key}: {m[key]:.3f} within {tol} of the independent WCSPH solution's {WCSPH_PLATEAU[key]}")
     ok &= check(m["plateau_04H"] < 0.2, f"0.4H: {m['plateau_04H']:.3f} < 0.2, above the turning flow (a thin run-up jet)")
     ok &= check(1.5 < m["runup_max"] < 3.0 and 3.5 < m["runup_max_time"] < 5.5,
-                f"the run-up peaks at {m['runup_max']:.2f} H at t sqrt(g/H) = {m['runup_max_time']:.2f} (1.5..3 H, 3.5..5.5; measured 1.5..2.1 over the H/dx = 25 variants)")
+                f"the run-up peaks at {m['runup_max']:.2f} H at t sqrt(g/H) = {m['runup_max_time']:.2f} (1.5..3 H, 3.5..5.5; measured 1.5..2.1 over the H/dx = 25 variants, 2.4..2.6 at H/dx = 50)")
     return ok
 
 
