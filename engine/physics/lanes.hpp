@@ -6,6 +6,7 @@
 // gives the same bits.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <cstring>
 #include <cmath>
@@ -40,6 +41,18 @@ inline vd sqrt(vd x) {
 inline vd select(vm mask, vd a, vd b) { return mask ? a : b; }
 inline double sum(vd v) { return (v[0] + v[1]) + (v[2] + v[3]); }
 inline bool any(vm m) { return (m[0] | m[1] | m[2] | m[3]) != 0; }
+
+// r = x_i - x_j for the four neighbours jj (X: the coordinate columns); returns |r|².
+template <int D>
+[[gnu::always_inline]] inline vd separation(const vd* xi, const std::array<const double*, D>& X, const std::uint32_t* jj,
+                                            vd* r) {
+  vd r2 = splat(0);
+  for (int a = 0; a < D; ++a) {
+    r[a] = xi[a] - gather(X[a], jj);
+    r2 += r[a] * r[a];
+  }
+  return r2;
+}
 
 // Calls block(jj, valid) for each group of W entries of list[b, e), in order: jj the group's
 // indices, valid its lanes that are entries; the last, short group pads with `pad`, masked out.

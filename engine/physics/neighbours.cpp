@@ -1,5 +1,5 @@
-// Neighbour lists: the half Verlet list of the scatter form (with solids), the full lists of the
-// gather form, and the rule that keeps them across steps (the displacement against the skin).
+// Neighbour lists: the full Verlet list of every owned fluid particle, and the rule that keeps
+// them across steps (the displacement of the fluid and of the solids against the skin).
 #include "physics/solver.hpp"
 
 #include <algorithm>
@@ -68,8 +68,7 @@ template <int D>
 void Solver<D>::build_gather_lists() {
   // For every owned fluid particle i, every local particle j != i within support + skin, found
   // through the stencil rows in ascending storage order. Summing over this list in its order is
-  // the order of the half list's scatter (the pairs (k, i) as k ascends, then (i, j) as j
-  // ascends), and it is each particle's alone: any thread count gives the same bits.
+  // each particle's alone, the same on every rank: any thread count gives the same bits.
   // Two passes, counting then filling in place: no per-thread buffer doubles the lists' memory at
   // the peak (a build is rare once the lists are kept across steps).
   const double rv = verlet_radius();

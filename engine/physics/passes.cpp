@@ -1,6 +1,6 @@
-// The pair passes of the rates: the renormalised density gradient (gather form, threaded, and
-// scatter form with solids) and the force pass of the gather form; compute_rates runs them with
-// the halo refresh between. Each pair term is a pure function of pair_terms.hpp.
+// The pair passes of the rates, in gather form (each owned fluid particle over its own list,
+// threaded, four pairs at a time): the renormalised density gradient and the force pass (with the
+// fluid's force on each solid); compute_rates runs them with the halo refreshes between. Each pair term is a pure function of pair_terms.hpp.
 #include "physics/solver.hpp"
 
 #include <algorithm>
@@ -129,11 +129,7 @@ void Solver<D>::density_gradient_gather(const std::uint32_t* qs, std::size_t nq)
     // One block of W pairs: jj their indices, valid the lanes that are pairs of the list.
     auto block = [&](const std::uint32_t* jj, vm valid) {
       vd r[D];  // r_ij
-      vd r2 = lanes::splat(0);
-      for (int a = 0; a < D; ++a) {
-        r[a] = xi[a] - lanes::gather(X[a], jj);
-        r2 += r[a] * r[a];
-      }
+      const vd r2 = lanes::separation<D>(xi, X, jj, r);
       const vm in = valid & (r2 < s2);
       if (!lanes::any(in)) return;
       const vd F = lanes::select(in, lanes::grad_factor(K, lanes::sqrt(r2)), lanes::splat(0));
@@ -166,7 +162,7 @@ template <bool Delta, bool Shift, bool Solids>
 void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_a2) {
   // Gather form: each owned fluid particle sums the terms of its pairs within the support (the
   // density-gradient pass's list of them), in its list's order, alone: any thread count gives
-  // the same bits. Each term is the scatter form's k-side term of the pair (i, j).
+  // the same bits.
   const Kernel<D> K = kernel_;
   const double s2 = K.support * K.support;
   const double* Vol = volume_.data();
@@ -222,11 +218,7 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
     const vd rho_i = lanes::splat(R[i]), p_i = lanes::splat(P[i]);
     auto block = [&](const std::uint32_t* jj, vm valid) {
       vd r[D];  // r_ij
-      vd r2 = lanes::splat(0);
-      for (int a = 0; a < D; ++a) {
-        r[a] = xi[a] - lanes::gather(X[a], jj);
-        r2 += r[a] * r[a];
-      }
+      const vd r2 = lanes::separation<D>(xi, X, jj, r);
       const vm in = valid & (r2 < s2);
       if (!lanes::any(in)) return;
       const vd rr = lanes::sqrt(r2);

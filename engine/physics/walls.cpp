@@ -82,9 +82,8 @@ void Solver<D>::ghost_pass() {
   else ghost_pass_solids();
 }
 
-// The tank's walls alone (cases without solids, the gather form): each active ghost's node
-// interpolated from its own list, four neighbours at a time. ghost_pass_solids is the same
-// interpolation with the solids' wall conditions, in the scatter form's scalar order.
+// The tank's walls alone (cases without solids): each active ghost's node fitted from its own
+// list (node_fit). ghost_pass_solids takes the same fit with the solids' wall conditions.
 template <int D>
 NodeFit<D> Solver<D>::node_fit(std::size_t q, std::uint32_t g, const GhostNode<D>& gn) const {
   // The fluid's density, velocity and density gradient at active ghost q's node, from the node's

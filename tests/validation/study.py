@@ -58,7 +58,7 @@ STUDY = {
                      "levels": [10, 20], "ablation_level": None},
     # the falling wedge (issue 14): "H" is the wedge's breadth, 0.5 m, so levels 50, 100 and 200 are
     # dx = 0.01, 0.005 and 0.0025 m (45,000 to 720,000 fluid particles); 30 ms after keel contact
-    "wedge_entry_2d": {"H": 0.5, "sets": ["time.end=0.03"], "levels": [50, 100], "ablation_level": None},
+    "wedge_entry_2d": {"H": 0.5, "sets": ["time.end=0.03"], "levels": [50, 100, 200], "ablation_level": None},
 }
 
 # Model ablation: each term switched off or varied, one at a time, against the shipped model.
@@ -103,7 +103,9 @@ def run_case(args, case, label, sets, study, switches=None, level=None, order=Fa
         "switches": switches or {},
         "model": case_doc["physics"],
         "ranks": summary["ranks"], "steps": summary["steps"], "n_fluid": summary["n_fluid"],
-        "core_seconds": summary["step_loop_time_s"] * summary["ranks"],
+        # cores = ranks x threads (a run with OMP_NUM_THREADS > 1 counts every thread's core)
+        "core_seconds": summary["step_loop_time_s"] * summary["ranks"] * summary.get("threads_per_rank", 1),
+        "threads_per_rank": summary.get("threads_per_rank", 1),
         "core_us_per_particle_step": summary["core_us_per_particle_step"],
         # the ranks' thread CPU time in the SPH passes: the cost where the machine was shared
         "sph_cpu_seconds": sum(r.get("sph_cpu", 0.0) for r in summary.get("per_rank", [])),
