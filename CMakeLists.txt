@@ -32,6 +32,10 @@ if(SPH_SANITIZE)
 endif()
 if(SPH_NATIVE)
   target_compile_options(sph_warnings INTERFACE -march=native)
+else()
+  # The four-lane passes' vector types (engine/physics/lanes.hpp) are 256 bits wide; without AVX GCC
+  # notes that their calling convention differs, which only inline functions ever see.
+  target_compile_options(sph_warnings INTERFACE -Wno-psabi)
 endif()
 
 add_subdirectory(engine)
