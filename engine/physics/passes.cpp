@@ -1,6 +1,7 @@
 // The pair passes of the rates, in gather form (each owned fluid particle over its own list,
 // threaded, four pairs at a time): the renormalised density gradient and the force pass (with the
-// fluid's force on each solid); compute_rates runs them with the halo refreshes between. Each pair term is a pure function of pair_terms.hpp.
+// fluid's force on each solid); compute_rates runs them with the halo refreshes between. Each
+// pair term is a pure function of pair_terms.hpp.
 #include "physics/solver.hpp"
 
 #include <algorithm>

@@ -352,9 +352,10 @@ class Solver {
   std::vector<std::uint16_t> sg_solid_;
   std::vector<std::int32_t> solid_of_;     // per local particle: its solid, -1 if none
   std::vector<std::uint32_t> solid_local_;  // local solid ghosts (owned and halo) of the last sort
-  // at the last list build, per solid: its translation and turn, and its reach (keep_lists)
+  // at the last list build, per solid: its translation and turn (keep_lists)
   std::vector<std::array<double, 3>> solid_d_build_;
-  std::vector<double> solid_theta_build_, solid_reach_;
+  std::vector<double> solid_theta_build_;
+  std::vector<double> solid_reach_;  // per solid: its bounds' farthest corner from its reference point
   void record_solid_build();
   std::vector<std::uint8_t> near_solid_q_;  // per owned fluid (position q): its list holds a solid's ghost
   double solid_displacement() const;

@@ -29,6 +29,15 @@ void Solver<D>::build_solid_ghosts(int layers) {
   for (std::size_t sidx = 0; sidx < solids_.size(); ++sidx) {
     const auto& sp = solids_[sidx];
     solid_ref0_.push_back(geom::reference_point(sp, D));
+    // Its reach: the farthest corner of its bounds from the reference point (its ghosts lie
+    // inside), for the speed of a turning body and the lists' displacement rule.
+    const io::Box b = geom::bounds(sp, D);
+    double R2 = 0;
+    for (int a = 0; a < D; ++a) {
+      const double e = std::max(std::abs(b.min[a] - solid_ref0_[sidx][a]), std::abs(b.max[a] - solid_ref0_[sidx][a]));
+      R2 += e * e;
+    }
+    solid_reach_.push_back(std::sqrt(R2));
     for (const geom::Site& site : geom::solid_sites(sp, D, dx, layers * dx)) {
       GhostNode<D> gn;
       std::array<double, D> pos{}, node{}, nrm{};
@@ -175,13 +184,7 @@ double Solver<D>::solid_speed2() const {
     if (solids::is_free(sp.motion)) {
       // A free body: the fastest point of it now (|u| + |ω| R, R its reach from the reference
       // point) and what its last rates add over the longest step.
-      const io::Box b = geom::bounds(sp, D);
-      double R2 = 0;
-      for (int a = 0; a < D; ++a) {
-        const double e = std::max(std::abs(b.min[a] - solid_ref0_[s][a]), std::abs(b.max[a] - solid_ref0_[s][a]));
-        R2 += e * e;
-      }
-      const double R = std::sqrt(R2);
+      const double R = solid_reach_[s];
       double u2 = 0, a2 = 0;
       for (int a = 0; a < D; ++a) {
         u2 += body_[s].u[a] * body_[s].u[a];
@@ -205,26 +208,17 @@ double Solver<D>::solid_speed2() const {
 
 template <int D>
 void Solver<D>::record_solid_build() {
-  // Where each solid stood at the list build (place_solids has just put it at the run's time), and
-  // its reach: the farthest corner of its bounds from its reference point (its ghosts lie inside).
+  // Which owned fluid has a solid's ghost in its list, and where each solid stood at the list
+  // build (place_solids has just put it at the run's time).
   near_solid_q_.assign(fluid_idx_.size(), 0);
   if (!solids_.empty())
     for (std::size_t q = 0; q < fluid_idx_.size(); ++q)
       for (std::uint32_t m = gl_off_[q]; m < gl_off_[q + 1] && !near_solid_q_[q]; ++m) near_solid_q_[q] = solid_of_[gl_j_[m]] >= 0;
   solid_d_build_.clear();
   solid_theta_build_.clear();
-  solid_reach_.clear();
   for (std::size_t s = 0; s < solids_.size(); ++s) {
     solid_d_build_.push_back(kin_[s].d);
     solid_theta_build_.push_back(kin_[s].theta);
-    const io::Box b = geom::bounds(solids_[s], D);
-    double R2 = 0;
-    for (int a = 0; a < D; ++a) {
-      const auto k = static_cast<std::size_t>(a);
-      const double e = std::max(std::abs(b.min[k] - solid_ref0_[s][k]), std::abs(b.max[k] - solid_ref0_[s][k]));
-      R2 += e * e;
-    }
-    solid_reach_.push_back(std::sqrt(R2));
   }
 }
 

@@ -154,8 +154,6 @@ NodeFit<D> Solver<D>::node_fit(std::size_t q, std::uint32_t g, const GhostNode<D
     }
   }
   const int count = static_cast<int>(lanes::sum(counted));
-  const double* lo_v = lo_s;
-  const double* hi_v = hi_s;
   double rho_n = p_.rho0;
   std::array<double, D> u_n{}, grad_n{};
   if (count > 0) {
@@ -176,11 +174,11 @@ NodeFit<D> Solver<D>::node_fit(std::size_t q, std::uint32_t g, const GhostNode<D
         // (value and gradient) and the velocities' values are used.
         const Eigen::Matrix<double, D + 1, 1> c0 = Ai * F.col(0);
         const double tol = 1e-9 * p_.rho0;
-        if (c0(0) >= lo_v[0] - tol && c0(0) <= hi_v[0] + tol) {
+        if (c0(0) >= lo_s[0] - tol && c0(0) <= hi_s[0] + tol) {
           rho_n = c0(0);
           for (int a = 0; a < D; ++a) grad_n[a] = c0(a + 1) * inv_h;
         }
-        for (int a = 0; a < D; ++a) u_n[a] = std::clamp(Ai.row(0).dot(F.col(a + 1)), lo_v[a + 1], hi_v[a + 1]);
+        for (int a = 0; a < D; ++a) u_n[a] = std::clamp(Ai.row(0).dot(F.col(a + 1)), lo_s[a + 1], hi_s[a + 1]);
       }
     }
   }
