@@ -444,7 +444,7 @@ async function submitLongRun(svc) {
   const sub = await svc.api('/cases', {
     method: 'POST',
     body: JSON.stringify({ name: 'long dam break', ranks: 2, case: doc,
-      overrides: { particle_spacing: 0.1, 'time.end': 5, 'output.snapshot_interval': 5, 'output.gauge_interval': 0.005 } }),
+      overrides: { particle_spacing: 0.1, 'time.end': 30, 'output.snapshot_interval': 30, 'output.gauge_interval': 0.005 } }),
   });
   assert.equal(sub.status, 201, JSON.stringify(sub.body));
   return sub.body.id;
