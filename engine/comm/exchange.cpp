@@ -158,13 +158,9 @@ template <int D>
 void Exchange<D>::migrate(const MigrationPlan& plan, FieldSet& f) {
   Transfer t;
   post(plan, f, 101, phase_migrate, t);
-  // The kept elements first, in their order, then the arrivals (complete) after them.
-  std::vector<std::byte> kept(plan.keep.size() * f.bytes());
-  f.pack(plan.keep, kept.data());
-  f.resize(plan.keep.size() + plan.import_count());
-  std::vector<std::uint32_t> first(plan.keep.size());
-  for (std::size_t k = 0; k < first.size(); ++k) first[k] = static_cast<std::uint32_t>(k);
-  f.unpack(first, kept.data());
+  // The kept elements first, in their order (moved down in place), then the arrivals (complete)
+  // after them.
+  f.compact(plan.keep, plan.keep.size() + plan.import_count());
   complete(plan, f, t);
 }
 

@@ -24,7 +24,7 @@ class FieldSet {
   template <class T>
   FieldSet& add(std::vector<T>& v) {
     static_assert(std::is_trivially_copyable_v<T>);
-    cols_.push_back({&v, sizeof(T), &data_of<T>, &resize_of<T>});
+    cols_.push_back({&v, sizeof(T), &pack_of<T>, &unpack_of<T>, &compact_of<T>, &resize_of<T>});
     bytes_ += sizeof(T);
     return *this;
   }
@@ -38,8 +38,7 @@ class FieldSet {
   void pack(const std::vector<std::uint32_t>& ids, std::byte* out) const {
     std::size_t at = 0;
     for (const Column& c : cols_) {
-      const std::byte* d = c.data(c.v);
-      for (std::size_t e = 0; e < ids.size(); ++e) std::memcpy(out + e * bytes_ + at, d + ids[e] * c.size, c.size);
+      c.pack(c.v, ids, out + at, bytes_);
       at += c.size;
     }
   }
@@ -47,9 +46,16 @@ class FieldSet {
   void unpack(const std::vector<std::uint32_t>& slots, const std::byte* in) {
     std::size_t at = 0;
     for (const Column& c : cols_) {
-      std::byte* d = c.data(c.v);
-      for (std::size_t e = 0; e < slots.size(); ++e) std::memcpy(d + slots[e] * c.size, in + e * bytes_ + at, c.size);
+      c.unpack(c.v, slots, in + at, bytes_);
       at += c.size;
+    }
+  }
+  // Element keep[k] to slot k, in place (keep ascending, so no element is overwritten before it
+  // moves), then n elements in all (a migration's kept elements, then room for its arrivals).
+  void compact(const std::vector<std::uint32_t>& keep, std::size_t n) {
+    for (const Column& c : cols_) {
+      c.compact(c.v, keep);
+      c.resize(c.v, n);
     }
   }
   void resize(std::size_t n) {
@@ -57,15 +63,31 @@ class FieldSet {
   }
 
  private:
+  using Ids = std::vector<std::uint32_t>;
   struct Column {
     void* v;
     std::size_t size;
-    std::byte* (*data)(void*);
+    void (*pack)(const void*, const Ids&, std::byte*, std::size_t);
+    void (*unpack)(void*, const Ids&, const std::byte*, std::size_t);
+    void (*compact)(void*, const Ids&);
     void (*resize)(void*, std::size_t);
   };
+  // One column's copies, typed: a fixed-size memcpy per element compiles to a move (a copy of
+  // runtime size was a libc call per element and column, most of a 2-rank rebuild's cost).
   template <class T>
-  static std::byte* data_of(void* v) {
-    return reinterpret_cast<std::byte*>(static_cast<std::vector<T>*>(v)->data());
+  static void pack_of(const void* v, const Ids& ids, std::byte* out, std::size_t stride) {
+    const T* d = static_cast<const std::vector<T>*>(v)->data();
+    for (std::size_t e = 0; e < ids.size(); ++e) std::memcpy(out + e * stride, d + ids[e], sizeof(T));
+  }
+  template <class T>
+  static void unpack_of(void* v, const Ids& slots, const std::byte* in, std::size_t stride) {
+    T* d = static_cast<std::vector<T>*>(v)->data();
+    for (std::size_t e = 0; e < slots.size(); ++e) std::memcpy(d + slots[e], in + e * stride, sizeof(T));
+  }
+  template <class T>
+  static void compact_of(void* v, const Ids& keep) {
+    T* d = static_cast<std::vector<T>*>(v)->data();
+    for (std::size_t k = 0; k < keep.size(); ++k) d[k] = d[keep[k]];
   }
   template <class T>
   static void resize_of(void* v, std::size_t n) {

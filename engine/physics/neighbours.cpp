@@ -12,6 +12,7 @@
 #include <Eigen/Dense>
 #include <omp.h>
 
+#include "physics/lanes.hpp"
 #include "physics/pair_terms.hpp"
 #include "physics/solver_internal.hpp"
 
@@ -70,38 +71,83 @@ void Solver<D>::build_gather_lists() {
   // through the stencil rows in ascending storage order. Summing over this list in its order is
   // each particle's alone, the same on every rank: any thread count gives the same bits.
   // Two passes, counting then filling in place: no per-thread buffer doubles the lists' memory at
-  // the peak (a build is rare once the lists are kept across steps).
+  // the peak. Each row's candidates are tested four at a time (lanes.hpp) with no branch, a
+  // row's short end padded and masked: every candidate's test is the same lane arithmetic wherever
+  // it falls in its row, so a pair's membership depends on the two positions alone, on any rank.
+  using lanes::vd;
+  using lanes::vm;
+  constexpr int W = lanes::W;
   const double rv = verlet_radius();
-  const double rv2 = rv * rv;
+  const vd rv2 = lanes::splat(rv * rv);
   const std::size_t nf = fluid_idx_.size();
-  gl_off_.assign(nf + 1, 0);
-  auto each_candidate = [&](std::uint32_t i, auto&& fn) {
-    double xi[D];
-    for (int a = 0; a < D; ++a) xi[a] = x_[a][i];
+  std::array<const double*, D> X;
+  for (int a = 0; a < D; ++a) X[a] = x_[a].data();
+  // fn(m, mask) for each block of four candidates m, m + 1, ... of i's stencil rows, mask the
+  // lanes within rv (and not i itself).
+  auto each_block = [&](std::uint32_t i, auto&& fn) {
+    vd xi[D];
+    for (int a = 0; a < D; ++a) xi[a] = lanes::splat(X[a][i]);
+    const vm iv = {i, i, i, i};
+    auto test = [&](std::uint32_t m, const vd* xj, vm valid) {
+      vd r2 = lanes::splat(0);
+      for (int a = 0; a < D; ++a) {
+        const vd d = xi[a] - xj[a];
+        r2 += d * d;
+      }
+      const vm jv = {m, m + 1, m + 2, m + 3};
+      fn(m, (r2 < rv2) & (jv != iv) & valid);
+    };
     for_each_neighbour_range(cells_.cell[i], [&](std::uint32_t b, std::uint32_t e) {
-      for (std::uint32_t j = b; j < e; ++j) {
-        double r2 = 0;
-        for (int a = 0; a < D; ++a) {
-          const double d = xi[a] - x_[a][j];
-          r2 += d * d;
-        }
-        if (r2 < rv2 && j != i) fn(j);
+      std::uint32_t m = b;
+      const vm all = {-1, -1, -1, -1};
+      vd xj[D];
+      for (; m + W <= e; m += W) {
+        for (int a = 0; a < D; ++a) xj[a] = lanes::load(X[a] + m);
+        test(m, xj, all);
+      }
+      if (m < e) {
+        vm valid = {0, 0, 0, 0};
+        for (int a = 0; a < D; ++a) xj[a] = xi[a];
+        for (int l = 0; l < W; ++l)
+          if (m + static_cast<std::uint32_t>(l) < e) {
+            valid[l] = -1;
+            for (int a = 0; a < D; ++a) xj[a][l] = X[a][m + static_cast<std::uint32_t>(l)];
+          }
+        test(m, xj, valid);
       }
     });
   };
+  gl_off_.assign(nf + 1, 0);
 #pragma omp parallel for schedule(dynamic, 256)
   for (std::size_t q = 0; q < nf; ++q) {
-    std::uint32_t c = 0;
-    each_candidate(fluid_idx_[q], [&](std::uint32_t) { ++c; });
-    gl_off_[q + 1] = c;
+    vm c = {0, 0, 0, 0};
+    each_block(fluid_idx_[q], [&](std::uint32_t, vm mask) { c -= mask; });
+    gl_off_[q + 1] = static_cast<std::uint32_t>((c[0] + c[1]) + (c[2] + c[3]));
   }
   for (std::size_t q = 0; q < nf; ++q) gl_off_[q + 1] += gl_off_[q];
   gl_j_.resize(gl_off_[nf]);
   gl_j_.shrink_to_fit();
-#pragma omp parallel for schedule(dynamic, 256)
-  for (std::size_t q = 0; q < nf; ++q) {
-    std::uint32_t* out = gl_j_.data() + gl_off_[q];
-    each_candidate(fluid_idx_[q], [&](std::uint32_t j) { *out++ = j; });
+  // The fill writes every candidate and advances by its mask (no branch on the hit pattern: a
+  // disordered flow's hits are unpredictable, a lattice's are not, and the difference was 50 % of
+  // a build between the ranks of one dam break), into a buffer of the row lengths, then copies.
+#pragma omp parallel
+  {
+    std::vector<std::uint32_t> buf;
+#pragma omp for schedule(dynamic, 256)
+    for (std::size_t q = 0; q < nf; ++q) {
+      const std::uint32_t i = fluid_idx_[q];
+      std::size_t cand = 0;
+      for_each_neighbour_range(cells_.cell[i], [&](std::uint32_t b, std::uint32_t e) { cand += e - b + W; });
+      if (buf.size() < cand) buf.resize(cand);
+      std::uint32_t* out = buf.data();
+      each_block(i, [&](std::uint32_t m, vm mask) {
+        for (int l = 0; l < W; ++l) {
+          *out = m + static_cast<std::uint32_t>(l);
+          out -= mask[l];
+        }
+      });
+      std::copy(buf.data(), out, gl_j_.data() + gl_off_[q]);
+    }
   }
 }
 
