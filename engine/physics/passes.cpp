@@ -363,7 +363,7 @@ void Solver<D>::split_for_overlap() {
   ghost_last_q_.clear();
   for (std::size_t q = 0; q + 1 < gnode_off_.size(); ++q) {
     bool clean = true;
-    for (std::uint32_t m = gnode_off_[q]; m < gnode_off_[q + 1]; ++m) clean = clean && !halo_fluid(gnode_j_[m]);
+    for (std::uint32_t m = gnode_off_[q]; m < gnode_off_[q + 1]; ++m) clean &= !halo_fluid(gnode_j_[m]);
     (clean ? ghost_first_q_ : ghost_last_q_).push_back(static_cast<std::uint32_t>(q));
     if (!clean) state_ready_[ghost_active_[q]] = 0;
   }
@@ -371,15 +371,16 @@ void Solver<D>::split_for_overlap() {
   state_last_q_.clear();
   grad_first_q_.clear();
   grad_last_q_.clear();
+  // Per neighbour, bit 0: its state is ready; bit 1: it is not halo fluid. A list's AND of them
+  // says where its particle goes, with no branch per entry.
+  std::vector<std::uint8_t> flag(n);
+  for (std::size_t j = 0; j < n; ++j)
+    flag[j] = static_cast<std::uint8_t>((state_ready_[j] ? 1 : 0) | (halo_fluid(static_cast<std::uint32_t>(j)) ? 0 : 2));
   for (std::size_t q = 0; q < fluid_idx_.size(); ++q) {
-    bool ready = true, no_halo = true;
-    for (std::uint32_t m = gl_off_[q]; m < gl_off_[q + 1]; ++m) {
-      const std::uint32_t j = gl_j_[m];
-      ready = ready && state_ready_[j];
-      no_halo = no_halo && !halo_fluid(j);
-    }
-    (ready ? state_first_q_ : state_last_q_).push_back(static_cast<std::uint32_t>(q));
-    (no_halo ? grad_first_q_ : grad_last_q_).push_back(static_cast<std::uint32_t>(q));
+    std::uint8_t all = 3;
+    for (std::uint32_t m = gl_off_[q]; m < gl_off_[q + 1]; ++m) all &= flag[gl_j_[m]];
+    (all & 1 ? state_first_q_ : state_last_q_).push_back(static_cast<std::uint32_t>(q));
+    (all & 2 ? grad_first_q_ : grad_last_q_).push_back(static_cast<std::uint32_t>(q));
   }
 }
 
