@@ -6,7 +6,7 @@
       engine on a still-water tank of the Stokes flume's depth (0.7 m of water, 1.4 m long) at
       three spacings on the grids [1,1], [2,1], [1,2] and [2,2]; writes OUT/calibration.json.
   perf_model.py predict --calibration FILE [--scaling FILE]... [--pingpong FILE]...
-                        [--big3d FILE --big3d-coarse FILE --halo3d FILE] [--json FILE] [--figure PNG]
+                        [--big3d FILE --big3d-coarse FILE --halo3d FILE [--whole3d SUMMARY]] [--json FILE] [--figure PNG]
       fits the model, validates it against the scaling.sh runs given (critical path, halo
       sizes, and the 2-rank wall time per step), predicts the seed's weak and strong scaling
       (§5.4, Figs. 21-22) at 60..1,920 ranks, and the wall time and core-hours of the seed's 3D
@@ -455,7 +455,8 @@ def predict(args):
     # --- the seed's big runs
     if args.big3d and args.big3d_coarse and args.halo3d:
         out["big_runs"] = big_runs(p, json.load(open(args.big3d)), json.load(open(args.big3d_coarse)),
-                                   json.load(open(args.halo3d)), P)
+                                   json.load(open(args.halo3d)), P,
+                                   json.load(open(args.whole3d)) if args.whole3d else None)
     if args.json:
         json.dump(out, open(args.json, "w"), indent=1, default=float)
 
@@ -508,23 +509,23 @@ def break_even(eff_of_alpha, target):
     return 0.5 * (lo + hi)
 
 
-def big_runs(p, b3, b3c, h3, P):
+def big_runs(p, b3, b3c, h3, P, whole3d=None):
     """Wall time and core-hours of the seed's 3D dam break and its 18 M wedge."""
     res = {}
     # 3D cost per particle-step: c_f3 n_f + c_w3 n_w fitted on two big3d.sh runs (first steps, CPU
     # time), the 1 M-fluid one (b3) and a coarse one (b3c, 0.05 m, where the ghosts outnumber the
-    # fluid 4:1); times the ratio of the accuracy study's whole 2 s run at 0.05 m (12.58 core-µs per
-    # particle-step, 1 rank) to b3c's first steps: over a run the flow wets more wall and the
-    # neighbour counts change.
+    # fluid 4:1); times the ratio of a whole 2 s run at 0.05 m (whole3d: its summary.json, 1 rank;
+    # without it the accuracy study's 12.58 core-µs per particle-step of the 2026-12-16 engine) to
+    # b3c's first steps: over a run the flow wets more wall and the neighbour counts change.
     (cf3, cw3), _ = lstsq([[x["n_fluid"], x["n_wall"]] for x in (b3, b3c)],
                           [sum(x["step_cpu_s"]) / len(x["step_cpu_s"]) * 1e6 for x in (b3, b3c)])
-    flow = 12.578 / b3c["cpu_us_per_particle_step"]
+    flow = (whole3d["core_us_per_particle_step"] if whole3d else 12.578) / b3c["cpu_us_per_particle_step"]
     dx3 = 0.01
     n3, P3 = 2.0e6, 96
     nw3 = b3["n_wall"] * (b3["dx"] / dx3) ** 2  # the walls' ghosts scale with their area
     c3 = (cf3 + cw3 * nw3 / n3) * flow
-    # steps: the accuracy study's 2 s run at 0.05 m took 4,565 steps; dt scales with h.
-    steps3 = 4565 * (0.05 / dx3) * (2.5 / 2.0)
+    # steps: the whole 2 s run at 0.05 m (the accuracy study: 4,565); dt scales with h.
+    steps3 = (whole3d["steps"] if whole3d else 4565) * (0.05 / dx3) * (2.5 / 2.0)
     # 3D halo overhead on 96 ranks: 20,833 particles per rank, a cube of s = n^(1/3) spacings:
     # faces a3 s^2 each (6), edges a3^2 s (12), corners a3^3 (8), and w3 per spacing where a face
     # meets a wall. a3, w3 measured on two 3D runs (halo3d.json: one face through the column at
@@ -597,6 +598,8 @@ def main():
     q.add_argument("--pingpong", action="append", help="further 2-rank pingpong --json records (the best median is taken)")
     q.add_argument("--big3d-coarse", help="big3d.sh's record at 0.05 m (needed with --big3d)")
     q.add_argument("--halo3d", help="measured 3D halos (results/scaling/halo3d.json; needed with --big3d)")
+    q.add_argument("--whole3d", help="summary.json of a whole dam_break_3d run at 0.05 m to 2 s, 1 rank "
+                   "(the whole-run cost against the first steps'; default: the 2026-12-16 engine's 12.58 core-µs)")
     q.add_argument("--json")
     q.add_argument("--figure", help="PNG of the predicted efficiencies beside the seed's")
     s = sub.add_parser("sets")
