@@ -233,8 +233,10 @@ class Runner {
     const double wall_s = comm::wall_seconds() - w0;
     st.sph = wall_s - st.comm;
     // CPU time of the SPH work: without the CPU an MPI wait spends spinning, which would make
-    // the rank that waits most look the busiest to the cpu_time balancer.
-    st.cpu = work_cpu_seconds(opt_.threads) - cpu0 - (comm_cpu() - cc0);
+    // the rank that waits most look the busiest to the cpu_time balancer (the comm layer counts a
+    // wait's wall time as its CPU time; a rank descheduled while it waited could come out below
+    // zero, hence the floor).
+    st.cpu = std::max(0.0, work_cpu_seconds(opt_.threads) - cpu0 - (comm_cpu() - cc0));
     st.lb = bad ? 0.0 : balance_.check(solver_, exchange_ ? &*exchange_ : nullptr, st.sph, st.cpu);
     st.wall = wall_s + st.lb;
     return bad;
