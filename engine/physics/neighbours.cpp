@@ -146,7 +146,10 @@ void Solver<D>::build_gather_lists() {
           out -= mask[l];
         }
       });
-      std::copy(buf.data(), out, gl_j_.data() + gl_off_[q]);
+      // The two passes run the same test, so out - buf is the count; the bound keeps a list
+      // inside its own segment whatever happens.
+      const std::size_t n = std::min<std::size_t>(static_cast<std::size_t>(out - buf.data()), gl_off_[q + 1] - gl_off_[q]);
+      std::copy_n(buf.data(), n, gl_j_.data() + gl_off_[q]);
     }
   }
 }
