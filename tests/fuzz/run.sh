@@ -31,6 +31,14 @@ if [ "$jobs" -gt 1 ]; then
   # -fork: crashes do not stop the run; every one is kept in the artifacts folder.
   args+=(-fork="$jobs" -ignore_crashes=1)
 fi
+# The targets' scratch folders (fuzz_support.hpp scratch_dir: the api target's SQLite store and
+# case files) in memory where there is /dev/shm: the harness needs no durability, and on a disk
+# that other jobs are flushing, the store's WAL checkpoint fsync stalled a request past the 5 s
+# answer bound (reproduced with `dd ... conv=fsync` loops beside the run; alone it answers in
+# 105 ms). SPH_FUZZ_TMPDIR overrides.
+if [ -n "${SPH_FUZZ_TMPDIR:-}" ]; then export TMPDIR=$SPH_FUZZ_TMPDIR
+elif [ -d /dev/shm ] && [ -w /dev/shm ]; then export TMPDIR=/dev/shm
+fi
 cd "$work"
 touch "$work/$target.log.start"
 set +e
