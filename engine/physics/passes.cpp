@@ -316,27 +316,15 @@ void Solver<D>::compute_rates(bool with_shifting) {
   // list's order, so the split changes no bit.
   const std::uint32_t* GF = ghost_first_q_.data();
   const std::uint32_t* GL = ghost_last_q_.data();
-  if (state_in_flight_) {
-    ghost_pass_tank(GF, ghost_first_q_.size());
-    compute_volumes(0);
-    density_gradient_gather(state_first_q_.data(), state_first_q_.size());
-    end_refresh();
-    state_in_flight_ = false;
-    ghost_pass_tank(GL, ghost_last_q_.size());
-    compute_volumes(1);
-    density_gradient_gather(state_last_q_.data(), state_last_q_.size());
-    begin_refresh(group_gradient);
-  } else {
-    // The halo state is current (a list build just gathered it): the gradients the other ranks
-    // wait for (those of the fluid by the subdomain boundary, state_last) go first, so that the
-    // gradient refresh leaves before the interior's gradients, not after them.
-    ghost_pass_tank(GF, ghost_first_q_.size());
-    ghost_pass_tank(GL, ghost_last_q_.size());
-    compute_volumes(2);
-    density_gradient_gather(state_last_q_.data(), state_last_q_.size());
-    begin_refresh(group_gradient);
-    density_gradient_gather(state_first_q_.data(), state_first_q_.size());
-  }
+  ghost_pass_tank(GF, ghost_first_q_.size());
+  compute_volumes(0);
+  density_gradient_gather(state_first_q_.data(), state_first_q_.size());
+  if (state_in_flight_) end_refresh();
+  state_in_flight_ = false;
+  ghost_pass_tank(GL, ghost_last_q_.size());
+  compute_volumes(1);
+  density_gradient_gather(state_last_q_.data(), state_last_q_.size());
+  begin_refresh(group_gradient);
   double max_a2 = 0;
   auto part = [&](const std::vector<std::uint32_t>& qs) {
     if (delta && with_shifting) force_pass<true, true, false>(qs.data(), qs.size(), max_a2);
