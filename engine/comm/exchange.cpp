@@ -49,6 +49,15 @@ Exchange<D>::Exchange(MPI_Comm comm, Decomposition<D> decomposition, double halo
 }
 
 template <int D>
+Exchange<D>::~Exchange() {
+  int finalized = 0;
+  MPI_Finalized(&finalized);
+  if (finalized) return;
+  for (Transfer& t : gathers_)
+    if (!t.req.empty()) MPI_Waitall(static_cast<int>(t.req.size()), t.req.data(), MPI_STATUSES_IGNORE);
+}
+
+template <int D>
 void Exchange<D>::number_imports(CommPlan& plan, std::uint32_t first_slot, int tag, int phase) {
   CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[phase]};
   const std::size_t nn = plan.ranks.size();
@@ -69,6 +78,8 @@ void Exchange<D>::number_imports(CommPlan& plan, std::uint32_t first_slot, int t
 template <int D>
 void Exchange<D>::post(const CommPlan& plan, const FieldSet& f, int tag, int phase, Transfer& t) {
   CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[phase]};
+  // The last sends of this transfer (the receives completed): their buffers are refilled below.
+  if (!t.req.empty()) MPI_Waitall(static_cast<int>(t.req.size()), t.req.data(), MPI_STATUSES_IGNORE);
   const std::size_t nn = plan.ranks.size();
   t.phase = phase;
   t.bytes = f.bytes();
@@ -87,11 +98,12 @@ void Exchange<D>::post(const CommPlan& plan, const FieldSet& f, int tag, int pha
 }
 
 template <int D>
-void Exchange<D>::complete(const CommPlan& plan, FieldSet& f, Transfer& t) {
+void Exchange<D>::complete(const CommPlan& plan, FieldSet& f, Transfer& t, bool keep_sends) {
   CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[t.phase]};
   const std::size_t nn = plan.ranks.size();
   std::vector<MPI_Status> st(t.req.size());
-  MPI_Waitall(static_cast<int>(t.req.size()), t.req.data(), st.data());
+  const std::size_t waits = keep_sends ? nn : t.req.size();
+  MPI_Waitall(static_cast<int>(waits), t.req.data(), st.data());
   for (std::size_t k = 0; k < nn; ++k) {
     int got = 0;
     MPI_Get_count(&st[k], MPI_BYTE, &got);
@@ -199,14 +211,19 @@ CommPlan Exchange<D>::plan_halo(const std::array<const double*, D>& x, const dou
 
 template <int D>
 void Exchange<D>::begin_gather(const CommPlan& plan, const FieldSet& f, int group) {
-  if (pending_.phase >= 0) throw std::logic_error("halo refresh started while another is in flight");
-  post(plan, f, 300 + group, gather_phase(group), pending_);
+  if (in_flight_) throw std::logic_error("halo refresh started while another is in flight");
+  if (group < 0 || group >= static_cast<int>(gathers_.size())) throw std::logic_error("unknown field group");
+  in_flight_ = &gathers_[static_cast<std::size_t>(group)];
+  post(plan, f, 300 + group, gather_phase(group), *in_flight_);
 }
 
 template <int D>
 void Exchange<D>::end_gather(const CommPlan& plan, FieldSet& f) {
-  if (pending_.phase < 0) return;
-  complete(plan, f, pending_);
+  if (!in_flight_) return;
+  Transfer& t = *in_flight_;
+  in_flight_ = nullptr;
+  // The refreshes' sends complete in the background; a rebuild's (group_record) here.
+  complete(plan, f, t, &t != &gathers_[Solver<D>::group_record]);
 }
 
 template <int D>

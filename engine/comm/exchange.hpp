@@ -21,6 +21,9 @@ class Exchange final : public Communicator<D> {
  public:
   // cell: the lattice cell size (used only by the thin-halo fault injection).
   Exchange(MPI_Comm comm, Decomposition<D> decomposition, double halo_width, double cell);
+  Exchange(const Exchange&) = delete;
+  Exchange& operator=(const Exchange&) = delete;
+  ~Exchange() override;  // completes the refreshes' last sends
 
   // The plans (see Communicator in physics/comm_plan.hpp).
   MigrationPlan plan_migration(const std::array<const double*, D>& x, const std::uint8_t* owned,
@@ -83,10 +86,12 @@ class Exchange final : public Communicator<D> {
     std::vector<std::vector<std::byte>> out, in;
     std::vector<MPI_Request> req;
   };
-  // Packs and posts the messages of a plan (exact sizes: no probe); complete() waits for them,
-  // checks the sizes and unpacks at the import slots.
+  // Packs and posts the messages of a plan (exact sizes: no probe), after the sends this
+  // transfer posted last time have completed (their buffers are reused); complete() waits for
+  // the receives, checks the sizes and unpacks at the import slots, and for the sends too unless
+  // keep_sends, in which case the next post of the same transfer waits for them.
   void post(const CommPlan& plan, const FieldSet& f, int tag, int phase, Transfer& t);
-  void complete(const CommPlan& plan, FieldSet& f, Transfer& t);
+  void complete(const CommPlan& plan, FieldSet& f, Transfer& t, bool keep_sends = false);
 
   MPI_Comm comm_;
   int rank_ = 0;
@@ -96,7 +101,12 @@ class Exchange final : public Communicator<D> {
   double narrow_ = 0;  // SPH_TEST_FAULT=narrow_wall_halo: no halo wider than this (the Verlet radius)
   std::vector<int> nbrs_;
   std::size_t halo_count_ = 0;
-  Transfer pending_;  // the gather in flight (begin_gather .. end_gather)
+  // The gathers, one per field group, and the one in flight (begin_gather .. end_gather). A
+  // refresh returns once its receives have landed: its sends complete in the background, so a
+  // rank never waits for its neighbour to reach the same refresh's end, only for its data (with
+  // Open MPI's rendezvous the sender's request completes when the receiver has matched it).
+  std::array<Transfer, 3> gathers_;
+  Transfer* in_flight_ = nullptr;
   double comm_seconds_ = 0, comm_cpu_seconds_ = 0;
   std::array<double, n_phases> phase_seconds_{};
   bool initial_ = true;

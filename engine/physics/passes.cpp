@@ -359,16 +359,22 @@ void Solver<D>::split_for_overlap() {
   state_last_q_.clear();
   grad_first_q_.clear();
   grad_last_q_.clear();
-  // Per neighbour, bit 0: its state is ready; bit 1: it is not halo fluid. A list's AND of them
-  // says where its particle goes, with no branch per entry.
-  std::vector<std::uint8_t> flag(n);
-  for (std::size_t j = 0; j < n; ++j)
-    flag[j] = static_cast<std::uint8_t>((state_ready_[j] ? 1 : 0) | (halo_fluid(static_cast<std::uint32_t>(j)) ? 0 : 2));
+  // A particle goes first when no particle in its stencil rows is unready (state) or halo fluid
+  // (gradients): a superset of its list, so the test is conservative, and each row costs two
+  // differences of running counts over the storage instead of a look at each list entry.
+  std::vector<std::uint32_t> unready(n + 1, 0), halo(n + 1, 0);
+  for (std::size_t j = 0; j < n; ++j) {
+    unready[j + 1] = unready[j] + (state_ready_[j] ? 0u : 1u);
+    halo[j + 1] = halo[j] + (halo_fluid(static_cast<std::uint32_t>(j)) ? 1u : 0u);
+  }
   for (std::size_t q = 0; q < fluid_idx_.size(); ++q) {
-    std::uint8_t all = 3;
-    for (std::uint32_t m = gl_off_[q]; m < gl_off_[q + 1]; ++m) all &= flag[gl_j_[m]];
-    (all & 1 ? state_first_q_ : state_last_q_).push_back(static_cast<std::uint32_t>(q));
-    (all & 2 ? grad_first_q_ : grad_last_q_).push_back(static_cast<std::uint32_t>(q));
+    std::uint32_t bad_state = 0, bad_grad = 0;
+    for_each_neighbour_range(cells_.cell[fluid_idx_[q]], [&](std::uint32_t b, std::uint32_t e) {
+      bad_state += unready[e] - unready[b];
+      bad_grad += halo[e] - halo[b];
+    });
+    (bad_state == 0 ? state_first_q_ : state_last_q_).push_back(static_cast<std::uint32_t>(q));
+    (bad_grad == 0 ? grad_first_q_ : grad_last_q_).push_back(static_cast<std::uint32_t>(q));
   }
 }
 
