@@ -176,7 +176,11 @@ void Solver<D>::update_pressure() {
 template <int D>
 std::array<double, 2> Solver<D>::dt_inputs() const {
   double umax2 = 0;
-  for (const std::uint32_t i : fluid_idx_) {
+  const std::uint32_t* FI = fluid_idx_.data();
+  const std::size_t nf = fluid_idx_.size();
+#pragma omp parallel for schedule(static) reduction(max : umax2)  // a maximum: any order, the same bits
+  for (std::size_t q = 0; q < nf; ++q) {
+    const std::uint32_t i = FI[q];
     double u2 = 0;
     for (int a = 0; a < D; ++a) u2 += u_[a][i] * u_[a][i];
     umax2 = std::max(umax2, u2);
@@ -246,23 +250,48 @@ std::optional<Instability> Solver<D>::check_stability() {
     for (const std::uint32_t i : fluid_idx_)
       if (gid(i) == *skin_violation_) consider(i, "a particle outran the neighbour-list skin");
   }
-  std::size_t excursions = 0;
   const double c0_2 = p_.c0 * p_.c0;
-  for (std::size_t q = 0; q < fluid_idx_.size(); ++q) {
+  // Particle q's verdict: bit 0 faster than sound; the rest: 0 sound, 2 an excursion at the
+  // surface (counted), 4 non-finite, 6 the hard band, 8 the bulk band (each a reason).
+  auto verdict = [&](std::size_t q) {
     const std::uint32_t i = fluid_idx_[q];
     double u2 = 0;
     for (int a = 0; a < D; ++a) u2 += u_[a][i] * u_[a][i];
-    if (u2 > c0_2) consider(i, "flow faster than the speed of sound c0");
+    int v = u2 > c0_2 ? 1 : 0;
     bool finite = std::isfinite(rho_[i]);
     for (int a = 0; a < D; ++a) finite = finite && std::isfinite(x_[a][i]) && std::isfinite(u_[a][i]);
     const double dev = std::abs(rho_[i] / p_.rho0 - 1.0);
     const bool surface = lambda_[i] < surface_lambda || near_surface_[q];
-    if (!finite) consider(i, "non-finite state (NaN or Inf)");
-    else if (dev > density_hard_band) consider(i, "density outside the band (0, 2] rho0");
-    else if (dev > density_band && !surface) consider(i, "density outside the band [0.7, 1.3] rho0 in the bulk");
-    else if (dev > density_band) ++excursions;
+    if (!finite) v |= 4;
+    else if (dev > density_hard_band) v |= 6;
+    else if (dev > density_band && !surface) v |= 8;
+    else if (dev > density_band) v |= 2;
+    return v;
+  };
+  // The scan runs threaded; only a step with a reason looks again, in storage order, for the
+  // first particle by id (the same verdict for any thread count).
+  std::size_t excursions = 0;
+  int bad = 0;
+  const std::size_t nf = fluid_idx_.size();
+#pragma omp parallel for schedule(static) reduction(+ : excursions) reduction(| : bad)
+  for (std::size_t q = 0; q < nf; ++q) {
+    const int v = verdict(q);
+    excursions += (v & ~1) == 2 ? 1 : 0;
+    bad |= (v & 1) | ((v & ~1) > 2 ? 1 : 0);
   }
   excursions_ += excursions;
+  if (bad)
+    for (std::size_t q = 0; q < nf; ++q) {
+      const int v = verdict(q);
+      const std::uint32_t i = fluid_idx_[q];
+      if (v & 1) consider(i, "flow faster than the speed of sound c0");
+      switch (v & ~1) {
+        case 4: consider(i, "non-finite state (NaN or Inf)"); break;
+        case 6: consider(i, "density outside the band (0, 2] rho0"); break;
+        case 8: consider(i, "density outside the band [0.7, 1.3] rho0 in the bulk"); break;
+        default: break;
+      }
+    }
   if (!worst && static_cast<double>(lost_) > lost_fraction_limit * static_cast<double>(n_fluid_)) {
     for (std::size_t i = 0; i < key_.size(); ++i)
       if (lost_flag_[i] && owned_[i]) consider(static_cast<std::uint32_t>(i), "bulk loss of particles (more than 1% left the domain)");

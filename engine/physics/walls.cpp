@@ -224,20 +224,27 @@ template <int D>
 void Solver<D>::keep_inside_walls() {
   // Ghost walls repel only through pressure; a particle that still crosses a wall surface is
   // mirrored back (and counted, so a run can show that it never happened).
-  for (const std::uint32_t i : fluid_idx_) {
+  // Elementwise, threaded.
+  const std::uint32_t* FI = fluid_idx_.data();
+  const std::size_t nf = fluid_idx_.size();
+  std::uint64_t reflections = 0;
+#pragma omp parallel for schedule(static) reduction(+ : reflections)
+  for (std::size_t q = 0; q < nf; ++q) {
+    const std::uint32_t i = FI[q];
     for (int a = 0; a < D; ++a) {
       double& xa = x_[a][i];
       if (xa < tank_.min[a]) {
         xa = 2 * tank_.min[a] - xa;
         u_[a][i] = std::abs(u_[a][i]);
-        ++wall_reflections_;
+        ++reflections;
       } else if (xa > tank_.max[a] && !(open_top_ && a == vertical_axis)) {
         xa = 2 * tank_.max[a] - xa;
         u_[a][i] = -std::abs(u_[a][i]);
-        ++wall_reflections_;
+        ++reflections;
       }
     }
   }
+  wall_reflections_ += reflections;
 }
 
 template <int D>
