@@ -367,14 +367,22 @@ void Solver<D>::split_for_overlap() {
     unready[j + 1] = unready[j] + (state_ready_[j] ? 0u : 1u);
     halo[j + 1] = halo[j] + (halo_fluid(static_cast<std::uint32_t>(j)) ? 1u : 0u);
   }
-  for (std::size_t q = 0; q < fluid_idx_.size(); ++q) {
+  // Each particle's two verdicts (bit 0: state first, bit 1: gradients first), threaded; then
+  // the parts in storage order.
+  const std::size_t nf = fluid_idx_.size();
+  std::vector<std::uint8_t> first(nf);
+#pragma omp parallel for schedule(static)
+  for (std::size_t q = 0; q < nf; ++q) {
     std::uint32_t bad_state = 0, bad_grad = 0;
     for_each_neighbour_range(cells_.cell[fluid_idx_[q]], [&](std::uint32_t b, std::uint32_t e) {
       bad_state += unready[e] - unready[b];
       bad_grad += halo[e] - halo[b];
     });
-    (bad_state == 0 ? state_first_q_ : state_last_q_).push_back(static_cast<std::uint32_t>(q));
-    (bad_grad == 0 ? grad_first_q_ : grad_last_q_).push_back(static_cast<std::uint32_t>(q));
+    first[q] = static_cast<std::uint8_t>((bad_state == 0 ? 1 : 0) | (bad_grad == 0 ? 2 : 0));
+  }
+  for (std::size_t q = 0; q < nf; ++q) {
+    ((first[q] & 1) ? state_first_q_ : state_last_q_).push_back(static_cast<std::uint32_t>(q));
+    ((first[q] & 2) ? grad_first_q_ : grad_last_q_).push_back(static_cast<std::uint32_t>(q));
   }
 }
 

@@ -47,7 +47,8 @@ void Solver<D>::select_active_ghosts() {
       return r2 < r2max && fn(j);
     });
   };
-  auto select = [&](std::uint32_t g) {
+  // Whether ghost g is active (and if not, its dry-wall state); elementwise.
+  auto active_one = [&](std::uint32_t g) {
     double xg[D];
     for (int a = 0; a < D; ++a) xg[a] = x_[a][g];
     bool active = false;
@@ -62,18 +63,42 @@ void Solver<D>::select_active_ghosts() {
       rho_[g] = p_.rho0;
       mass_[g] = p_.rho0 * p_.volume;
       for (int a = 0; a < D; ++a) u_[a][g] = 0.0;  // grad_ is zero after the sort
-      return;
     }
+    return active;
+  };
+  // fn(j) for each fluid particle of ghost g's node list, in the canonical order.
+  auto node_list = [&](std::uint32_t g, auto&& fn) {
     const GhostNode<D>& gn = ghosts_[static_cast<std::size_t>(ghost_ref_[g])];
-    ghost_active_.push_back(g);
     fluid_within(gn.node_cell, gn.node.data(), rv2, [&](std::uint32_t j) {
-      gnode_j_.push_back(j);
+      fn(j);
       return false;
     });
-    gnode_off_.push_back(static_cast<std::uint32_t>(gnode_j_.size()));
   };
-  for (const std::uint32_t g : ghost_idx_) select(g);
-  for (const std::uint32_t g : halo_ghost_idx_) select(g);
+  // The owned ghosts, then the halo copies: threaded in three passes (which are active and how
+  // long their node lists are; the offsets; the lists), in the same order as one thread.
+  std::vector<std::uint32_t> all(ghost_idx_);
+  all.insert(all.end(), halo_ghost_idx_.begin(), halo_ghost_idx_.end());
+  const std::size_t ng = all.size();
+  std::vector<std::uint32_t> len(ng);
+#pragma omp parallel for schedule(dynamic, 64)
+  for (std::size_t k = 0; k < ng; ++k) {
+    std::uint32_t c = 0;
+    const bool active = active_one(all[k]);
+    if (active) node_list(all[k], [&](std::uint32_t) { ++c; });
+    len[k] = active ? c + 1 : 0;  // 0: inactive; else 1 + the length of its node list
+  }
+  for (std::size_t k = 0; k < ng; ++k)
+    if (len[k]) {
+      ghost_active_.push_back(all[k]);
+      gnode_off_.push_back(gnode_off_.back() + len[k] - 1);
+    }
+  gnode_j_.resize(gnode_off_.back());
+  const std::size_t na = ghost_active_.size();
+#pragma omp parallel for schedule(dynamic, 64)
+  for (std::size_t q = 0; q < na; ++q) {
+    std::uint32_t m = gnode_off_[q];
+    node_list(ghost_active_[q], [&](std::uint32_t j) { gnode_j_[m++] = j; });
+  }
 }
 
 template <int D>
