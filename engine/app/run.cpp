@@ -224,8 +224,7 @@ class Runner {
   // One step, its agreement on stability and the next dt, and the balance check, timed.
   std::optional<Instability> timed_step(StepTimes& st) {
     const auto comm_wall = [&] { return exchange_ ? exchange_->comm_seconds() : 0.0; };
-    const auto comm_cpu = [&] { return exchange_ ? exchange_->comm_cpu_seconds() : 0.0; };
-    const double c0 = comm_wall(), cc0 = comm_cpu();
+    const double c0 = comm_wall();
     const double w0 = comm::wall_seconds(), cpu0 = work_cpu_seconds(opt_.threads);
     st.dt = solver_.step();
     std::optional<Instability> bad = global_instability();  // part of the step: its reduction also carries the next dt
@@ -233,10 +232,10 @@ class Runner {
     const double wall_s = comm::wall_seconds() - w0;
     st.sph = wall_s - st.comm;
     // CPU time of the SPH work: without the CPU an MPI wait spends spinning, which would make
-    // the rank that waits most look the busiest to the cpu_time balancer (the comm layer counts a
-    // wait's wall time as its CPU time; a rank descheduled while it waited could come out below
+    // the rank that waits most look the busiest to the cpu_time balancer (the comm layer's wall
+    // time stands for its CPU time; a rank descheduled while it waited could come out below
     // zero, hence the floor).
-    st.cpu = std::max(0.0, work_cpu_seconds(opt_.threads) - cpu0 - (comm_cpu() - cc0));
+    st.cpu = std::max(0.0, work_cpu_seconds(opt_.threads) - cpu0 - st.comm);
     st.lb = bad ? 0.0 : balance_.check(solver_, exchange_ ? &*exchange_ : nullptr, st.sph, st.cpu);
     st.wall = wall_s + st.lb;
     return bad;

@@ -9,20 +9,17 @@
 namespace sph::comm {
 
 namespace {
-// Adds the wall time of a scope to the communication totals and to one phase's, and counts it as
-// communication CPU time too: the MPI library polls while it waits, so its CPU time is its wall
-// time, and reading the thread's CPU clock is a system call (1.2 µs here) that twenty calls a
-// step would pay for nothing.
+// Adds the wall time of a scope to the communication total and to one phase's. It stands for
+// the scope's CPU time too (comm_seconds): the MPI library polls while it waits, and reading the
+// thread's CPU clock is a system call (1.2 µs here) that twenty calls a step would pay for nothing.
 struct CommTimer {
   double& wall;
-  double& cpu;
   double& phase;
   double t0 = MPI_Wtime();
   ~CommTimer() {
     const double w = MPI_Wtime() - t0;
     wall += w;
     phase += w;
-    cpu += w;
   }
 };
 }  // namespace
@@ -59,7 +56,7 @@ Exchange<D>::~Exchange() {
 
 template <int D>
 void Exchange<D>::number_imports(CommPlan& plan, std::uint32_t first_slot, int tag, int phase) {
-  CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[phase]};
+  CommTimer timer{comm_seconds_, phase_seconds_[phase]};
   const std::size_t nn = plan.ranks.size();
   std::vector<std::uint64_t> out(nn), in(nn);
   std::vector<MPI_Request> req(2 * nn, MPI_REQUEST_NULL);
@@ -77,7 +74,7 @@ void Exchange<D>::number_imports(CommPlan& plan, std::uint32_t first_slot, int t
 
 template <int D>
 void Exchange<D>::post(const CommPlan& plan, const FieldSet& f, int tag, int phase, Transfer& t) {
-  CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[phase]};
+  CommTimer timer{comm_seconds_, phase_seconds_[phase]};
   // The last sends of this transfer (the receives completed): their buffers are refilled below.
   if (!t.req.empty()) MPI_Waitall(static_cast<int>(t.req.size()), t.req.data(), MPI_STATUSES_IGNORE);
   const std::size_t nn = plan.ranks.size();
@@ -99,7 +96,7 @@ void Exchange<D>::post(const CommPlan& plan, const FieldSet& f, int tag, int pha
 
 template <int D>
 void Exchange<D>::complete(const CommPlan& plan, FieldSet& f, Transfer& t, bool keep_sends) {
-  CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[t.phase]};
+  CommTimer timer{comm_seconds_, phase_seconds_[t.phase]};
   const std::size_t nn = plan.ranks.size();
   std::vector<MPI_Status> st(t.req.size());
   const std::size_t waits = keep_sends ? nn : t.req.size();
@@ -228,7 +225,7 @@ void Exchange<D>::end_gather(const CommPlan& plan, FieldSet& f) {
 
 template <int D>
 void Exchange<D>::max(double* v, int n) {
-  CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[phase_reduce]};
+  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce]};
   MPI_Allreduce(MPI_IN_PLACE, v, n, MPI_DOUBLE, MPI_MAX, comm_);
 }
 
@@ -236,7 +233,7 @@ template <int D>
 void Exchange<D>::sum(std::vector<ExactSum>& v) {
   // Each ExactSum as its two 64-bit words, gathered from every rank and added in rank order
   // (integer addition: the order does not matter, the bits are the same everywhere).
-  CommTimer timer{comm_seconds_, comm_cpu_seconds_, phase_seconds_[phase_reduce]};
+  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce]};
   int size = 1;
   MPI_Comm_size(comm_, &size);
   const int n = static_cast<int>(v.size());

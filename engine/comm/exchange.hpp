@@ -58,9 +58,8 @@ class Exchange final : public Communicator<D> {
   const Decomposition<D>& decomposition() const { return dec_; }
   const std::vector<int>& neighbours() const { return nbrs_; }
   std::size_t halo_count() const { return halo_count_; }  // halo copies, fluid and ghost
+  // Wall time inside the communication layer, which is also its CPU time: an MPI wait polls.
   double comm_seconds() const { return comm_seconds_; }
-  // Thread CPU time spent inside the communication layer (an MPI wait may spin on the CPU).
-  double comm_cpu_seconds() const { return comm_cpu_seconds_; }
   // Where the communication wall time went: migration, halo rebuild, the refresh of each field
   // group, and the reductions. Mostly waiting for a slower neighbour on a shared-memory node.
   enum Phase : int { phase_migrate = 0, phase_halo, phase_state, phase_gradient, phase_reduce, n_phases };
@@ -107,7 +106,7 @@ class Exchange final : public Communicator<D> {
   // Open MPI's rendezvous the sender's request completes when the receiver has matched it).
   std::array<Transfer, 3> gathers_;
   Transfer* in_flight_ = nullptr;
-  double comm_seconds_ = 0, comm_cpu_seconds_ = 0;
+  double comm_seconds_ = 0;
   std::array<double, n_phases> phase_seconds_{};
   bool initial_ = true;
   bool moved_ = false;                  // boundaries moved since the last redistribute

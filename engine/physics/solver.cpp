@@ -251,47 +251,50 @@ std::optional<Instability> Solver<D>::check_stability() {
       if (gid(i) == *skin_violation_) consider(i, "a particle outran the neighbour-list skin");
   }
   const double c0_2 = p_.c0 * p_.c0;
-  // Particle q's verdict: bit 0 faster than sound; the rest: 0 sound, 2 an excursion at the
-  // surface (counted), 4 non-finite, 6 the hard band, 8 the bulk band (each a reason).
+  // Particle q's verdict: whether it is faster than sound, and its density's band.
+  enum Band : int { band_ok, band_surface_excursion, band_non_finite, band_hard, band_bulk };
+  struct Verdict {
+    bool fast;
+    Band band;
+    bool reason() const { return fast || band > band_surface_excursion; }
+  };
   auto verdict = [&](std::size_t q) {
     const std::uint32_t i = fluid_idx_[q];
     double u2 = 0;
     for (int a = 0; a < D; ++a) u2 += u_[a][i] * u_[a][i];
-    int v = u2 > c0_2 ? 1 : 0;
     bool finite = std::isfinite(rho_[i]);
     for (int a = 0; a < D; ++a) finite = finite && std::isfinite(x_[a][i]) && std::isfinite(u_[a][i]);
     const double dev = std::abs(rho_[i] / p_.rho0 - 1.0);
     const bool surface = lambda_[i] < surface_lambda || near_surface_[q];
-    if (!finite) v |= 4;
-    else if (dev > density_hard_band) v |= 6;
-    else if (dev > density_band && !surface) v |= 8;
-    else if (dev > density_band) v |= 2;
-    return v;
+    const Band band = !finite                           ? band_non_finite
+                      : dev > density_hard_band         ? band_hard
+                      : dev > density_band && !surface  ? band_bulk
+                      : dev > density_band              ? band_surface_excursion
+                                                        : band_ok;
+    return Verdict{u2 > c0_2, band};
   };
   // The scan runs threaded; only a step with a reason looks again, in storage order, for the
   // first particle by id (the same verdict for any thread count).
   std::size_t excursions = 0;
-  int bad = 0;
+  bool bad = false;
   const std::size_t nf = fluid_idx_.size();
-#pragma omp parallel for schedule(static) reduction(+ : excursions) reduction(| : bad)
+#pragma omp parallel for schedule(static) reduction(+ : excursions) reduction(|| : bad)
   for (std::size_t q = 0; q < nf; ++q) {
-    const int v = verdict(q);
-    excursions += (v & ~1) == 2 ? 1 : 0;
-    bad |= (v & 1) | ((v & ~1) > 2 ? 1 : 0);
+    const Verdict v = verdict(q);
+    excursions += v.band == band_surface_excursion ? 1 : 0;
+    bad = bad || v.reason();
   }
   excursions_ += excursions;
-  if (bad)
+  if (bad) {
+    static constexpr const char* why[] = {nullptr, nullptr, "non-finite state (NaN or Inf)",
+                                          "density outside the band (0, 2] rho0",
+                                          "density outside the band [0.7, 1.3] rho0 in the bulk"};
     for (std::size_t q = 0; q < nf; ++q) {
-      const int v = verdict(q);
-      const std::uint32_t i = fluid_idx_[q];
-      if (v & 1) consider(i, "flow faster than the speed of sound c0");
-      switch (v & ~1) {
-        case 4: consider(i, "non-finite state (NaN or Inf)"); break;
-        case 6: consider(i, "density outside the band (0, 2] rho0"); break;
-        case 8: consider(i, "density outside the band [0.7, 1.3] rho0 in the bulk"); break;
-        default: break;
-      }
+      const Verdict v = verdict(q);
+      if (v.fast) consider(fluid_idx_[q], "flow faster than the speed of sound c0");
+      if (why[v.band]) consider(fluid_idx_[q], why[v.band]);
     }
+  }
   if (!worst && static_cast<double>(lost_) > lost_fraction_limit * static_cast<double>(n_fluid_)) {
     for (std::size_t i = 0; i < key_.size(); ++i)
       if (lost_flag_[i] && owned_[i]) consider(static_cast<std::uint32_t>(i), "bulk loss of particles (more than 1% left the domain)");
