@@ -875,7 +875,11 @@ void register_api(httplib::Server& srv, ApiContext& ctx) {
     return refuse(res);
   });
 
-  srv.set_error_handler(httplib::Server::HandlerWithResponse([&ctx](const Request&, Response& res) {
+  srv.set_error_handler(httplib::Server::HandlerWithResponse([&ctx](const Request& req, Response& res) {
+    // An error answer is never cut to the request's Range: get_artifact set it, and cpp-httplib
+    // answers 416 to a range it cannot satisfy, then would cut this problem body to that range
+    // (tests/fuzz/crashes/api/range_unsatisfiable_cuts_problem).
+    const_cast<Request&>(req).ranges.clear();
     if (!res.body.empty()) return HandlerResponse::Unhandled;  // our own problem answer
     // The transport's limits (http_server.hpp) surface as cpp-httplib's 400. A request the
     // transport could not read whole, or could not parse, leaves the stream at an unknown
