@@ -138,7 +138,7 @@ class Runner {
       if (kill_.kind == KillHook::at_step && solver_.steps() == kill_.at && rank_ == kill_.rank) std::raise(SIGKILL);
       if (t >= cfg_.time_end) break;
       StepTimes st;
-      bad = timed_step(st);
+      bad = timed_step(st, due);
       totals_.sph += st.sph;
       totals_.cpu += st.cpu;
       totals_.comm += st.comm;
@@ -200,13 +200,24 @@ class Runner {
     return due;
   }
 
+  // Which outputs are due at time t (a checkpoint then still waits for a step that rebuilds).
+  struct DueNow {
+    bool gauges, snapshot, checkpoint;
+    bool any() const { return gauges || snapshot || checkpoint; }
+  };
+  DueNow due_at(const Schedule& due, double t) const {
+    return {t >= due.next_gauge - 1e-12, cfg_.snapshot_interval > 0 && t >= due.next_snap - 1e-12,
+            cfg_.checkpoint_interval > 0 && t < cfg_.time_end && t >= due.next_ckpt - 1e-12};
+  }
+
   // Gauges, snapshot and checkpoint due at time t.
   void write_outputs_due(Schedule& due, double t) {
-    if (t >= due.next_gauge - 1e-12) {
+    const DueNow now = due_at(due, t);
+    if (now.gauges) {
       gauges_.write(solver_);
       due.next_gauge = advance(due.next_gauge, cfg_.gauge_interval, t);
     }
-    if (cfg_.snapshot_interval > 0 && t >= due.next_snap - 1e-12) {
+    if (now.snapshot) {
       solver_.release_scratch();  // room for the snapshot's rows
       snapshots_.write(solver_);
       due.next_snap = advance(due.next_snap, cfg_.snapshot_interval, t);
@@ -214,7 +225,7 @@ class Runner {
     // A checkpoint holds the state after the outputs due at t, so a restart writes none of them again.
     // It waits for a step that rebuilds the neighbour lists (at most Solver::max_list_age steps):
     // the restart builds them from the same positions, so it sums in the same order.
-    if (cfg_.checkpoint_interval > 0 && t < cfg_.time_end && t >= due.next_ckpt - 1e-12 && solver_.rebuild_due()) {
+    if (now.checkpoint && solver_.rebuild_due()) {
       due.next_ckpt = advance(due.next_ckpt, cfg_.checkpoint_interval, t);
       checkpoints_.write(solver_, exchange_ ? &*exchange_ : nullptr, gauges_, telemetry_, snapshots_, due.next_gauge,
                          due.next_snap, due.next_ckpt);
@@ -222,12 +233,15 @@ class Runner {
   }
 
   // One step, its agreement on stability and the next dt, and the balance check, timed.
-  std::optional<Instability> timed_step(StepTimes& st) {
+  std::optional<Instability> timed_step(StepTimes& st, const Schedule& due) {
     const auto comm_wall = [&] { return exchange_ ? exchange_->comm_seconds() : 0.0; };
     const double c0 = comm_wall();
     const double w0 = comm::wall_seconds(), cpu0 = work_cpu_seconds(opt_.threads);
     st.dt = solver_.step();
-    std::optional<Instability> bad = global_instability();  // part of the step: its reduction also carries the next dt
+    // Part of the step: its reduction also carries the next dt, and hides the next step's start
+    // when no output comes between.
+    const double t = solver_.time();
+    std::optional<Instability> bad = global_instability(t < cfg_.time_end && !due_at(due, t).any());
     st.comm = comm_wall() - c0;
     const double wall_s = comm::wall_seconds() - w0;
     st.sph = wall_s - st.comm;
@@ -291,14 +305,22 @@ class Runner {
   // The first unstable particle over all ranks (lowest global id), the same on every rank.
   // The common case is one reduction per step: it carries the next step's dt inputs and whether
   // any rank found an unstable particle; only then do more reductions name it.
-  std::optional<Instability> global_instability() {
+  std::optional<Instability> global_instability(bool next_step_early) {
     auto ins = solver_.check_stability();
     output_failed_ = errors_.any();
     if (ranks_ == 1) return ins;
     const auto dtin = solver_.dt_inputs();
     // ... and the displacement since the neighbour lists were built (whether the next step rebuilds)
     double v[5] = {dtin[0], dtin[1], ins ? 1.0 : 0.0, output_failed_ ? 1.0 : 0.0, solver_.list_displacement()};
-    exchange_->max(v, 5);
+    // The reduction is posted, and while it is in flight the next step's first work is done
+    // (Solver::begin_next_step: what needs neither it nor halo data), so that a rank that waits
+    // for a slower one works meanwhile. Not before an output (it reads the ghosts' values) or the
+    // end. Every rank decides alike (nothing local goes into it), and a run that stops here
+    // ends it on every rank.
+    exchange_->begin_max(v, 5);
+    if (next_step_early) solver_.begin_next_step();
+    exchange_->end_max();
+    if (v[2] != 0.0 || v[3] != 0.0) solver_.drop_next_step();
     solver_.set_global_dt_inputs({v[0], v[1]}, v[4]);
     output_failed_ = v[3] != 0.0;
     if (v[2] == 0.0) return std::nullopt;

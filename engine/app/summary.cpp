@@ -64,6 +64,8 @@ io::json summary_json(MPI_Comm comm, const SummaryInputs<D>& in) {
   s["ranks"] = ranks;
   s["threads_per_rank"] = in.opt.threads;
   s["neighbour_list_builds"] = solver.list_builds();
+  s["steps_begun_early"] = solver.steps_begun_early();  // Solver::begin_next_step (ranks > 1)
+  s["early_starts_dropped"] = solver.early_starts_dropped();
   s["n_fluid"] = solver.n_fluid();
   s["n_wall"] = solver.n_ghost();
   s["n_interp"] = solver.n_ghost();

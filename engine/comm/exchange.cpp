@@ -52,6 +52,7 @@ Exchange<D>::~Exchange() {
   if (finalized) return;
   for (Transfer& t : gathers_)
     if (!t.req.empty()) MPI_Waitall(static_cast<int>(t.req.size()), t.req.data(), MPI_STATUSES_IGNORE);
+  if (max_request_ != MPI_REQUEST_NULL) MPI_Wait(&max_request_, MPI_STATUS_IGNORE);
 }
 
 template <int D>
@@ -227,6 +228,24 @@ template <int D>
 void Exchange<D>::max(double* v, int n) {
   CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce]};
   MPI_Allreduce(MPI_IN_PLACE, v, n, MPI_DOUBLE, MPI_MAX, comm_);
+}
+
+template <int D>
+void Exchange<D>::begin_max(double* v, int n) {
+  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce]};
+  MPI_Iallreduce(MPI_IN_PLACE, v, n, MPI_DOUBLE, MPI_MAX, comm_, &max_request_);
+  // Open MPI's non-blocking collectives send their first round at the first progress call, not
+  // at the post: without this test a rank's contribution would leave only when it waits, and a
+  // faster neighbour would wait for all the work this rank does meanwhile (measured: 0.5 ms
+  // waits behind 0.5 ms of work without it, 1 µs with it).
+  int done = 0;
+  MPI_Test(&max_request_, &done, MPI_STATUS_IGNORE);
+}
+
+template <int D>
+void Exchange<D>::end_max() {
+  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce]};
+  MPI_Wait(&max_request_, MPI_STATUS_IGNORE);
 }
 
 template <int D>

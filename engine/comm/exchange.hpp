@@ -37,6 +37,10 @@ class Exchange final : public Communicator<D> {
   std::vector<std::vector<std::uint32_t>> halo_exports(const std::array<const double*, D>& x, const double* width,
                                                        std::size_t n) const;
   void max(double* v, int n) override;
+  // The same maximum, not blocking: v must stay untouched until end_max() (one at a time). The
+  // step loop posts its one reduction with this and does the next step's first work meanwhile.
+  void begin_max(double* v, int n);
+  void end_max();
   void sum(std::vector<ExactSum>& v) override;
 
   // New boundaries (the load balancer's), the same on every rank: neighbours are recomputed; the
@@ -106,6 +110,7 @@ class Exchange final : public Communicator<D> {
   // Open MPI's rendezvous the sender's request completes when the receiver has matched it).
   std::array<Transfer, 3> gathers_;
   Transfer* in_flight_ = nullptr;
+  MPI_Request max_request_ = MPI_REQUEST_NULL;  // begin_max .. end_max
   double comm_seconds_ = 0;
   std::array<double, n_phases> phase_seconds_{};
   bool initial_ = true;

@@ -316,9 +316,12 @@ void Solver<D>::compute_rates(bool with_shifting) {
   // list's order, so the split changes no bit.
   const std::uint32_t* GF = ghost_first_q_.data();
   const std::uint32_t* GL = ghost_last_q_.data();
-  ghost_pass_tank(GF, ghost_first_q_.size());
-  compute_volumes(0);
-  density_gradient_gather(state_first_q_.data(), state_first_q_.size());
+  if (!begun_) {  // unless begin_next_step did it
+    ghost_pass_tank(GF, ghost_first_q_.size());
+    compute_volumes(0);
+    density_gradient_gather(state_first_q_.data(), state_first_q_.size());
+  }
+  begun_ = false;
   if (state_in_flight_) end_refresh();
   state_in_flight_ = false;
   ghost_pass_tank(GL, ghost_last_q_.size());

@@ -107,6 +107,20 @@ class Solver {
     global_dt_inputs_ = m;
     global_displacement_ = displacement;
   }
+  // Between steps, while the caller's reduction of the dt inputs is in flight (ranks with a
+  // communicator, no solids): the start of the next step's predictor that needs neither that
+  // reduction nor any halo data. It posts the state refresh and computes the ghosts, volumes and
+  // density gradients that read owned state only (the first parts of compute_rates). It is done
+  // only when the next step will probably keep its lists (a forecast from the last reduced
+  // inputs, the same on every rank, so every rank begins or none); if the reduction then says
+  // rebuild, step() drops it. The same work on the same inputs, so it changes no bit. Nothing may
+  // change the state between this and step(), and no output may read the ghosts' values (the
+  // caller does it only when no output is due before the next step). Collective: every rank calls
+  // it at the same step. Returns whether it was done.
+  bool begin_next_step();
+  // Ends what begin_next_step began (its refresh lands unused), for a run that stops there
+  // (collective, like begin_next_step). Nothing when nothing was begun.
+  void drop_next_step();
   // --- neighbour lists kept across steps (gather form) ---
   // The largest distance an owned fluid particle moved since the lists were built (this rank's).
   // A step keeps the lists while, with the global maximum D of it, D + dt |u|max / 2 (the
@@ -120,6 +134,10 @@ class Solver {
   // from the same positions as the uninterrupted run, and sums in the same order.
   bool rebuild_due() const;
   std::int64_t list_builds() const { return list_builds_; }
+  // Steps whose start begin_next_step did (and that kept their lists), and its guesses that were
+  // wrong (the step rebuilt and the work was done again): the same on every rank.
+  std::int64_t steps_begun_early() const { return steps_begun_early_; }
+  std::int64_t early_starts_dropped() const { return early_starts_dropped_; }
   static constexpr int max_list_age = 50;
   // The bound a fixed dt is checked against (at rest, before the run); sets `which` to its name.
   double fixed_dt_bound(std::string* which) const;
@@ -323,6 +341,13 @@ class Solver {
   std::vector<std::uint32_t> grad_first_q_, grad_last_q_;
   std::vector<std::uint8_t> state_ready_;  // per local particle, see split_for_overlap
   bool state_in_flight_ = false;           // step() began a state refresh; compute_rates ends it
+  bool begun_ = false;                     // begin_next_step did the first parts of the predictor
+  // The last step's list decision: the reduced displacement, speed and |a| at its start, its dt,
+  // and how far the displacement grew since the step before (begin_next_step's forecast).
+  struct ListForecast {
+    bool valid = false, kept = false;
+    double d = 0, u = 0, a = 0, dt = 0, growth = 0;
+  } forecast_;
   std::vector<std::array<double, D>> probes_;  // pressure gauge positions
 
   std::vector<GhostNode<D>> ghosts_;  // by ghost gid
@@ -339,6 +364,7 @@ class Solver {
   bool lists_valid_ = false;
   int list_age_ = 0;  // steps since the last build
   std::int64_t list_builds_ = 0;
+  std::int64_t steps_begun_early_ = 0, early_starts_dropped_ = 0;
   bool keep_lists(const std::array<double, 3>& m, double dt) const;
   std::uint64_t wall_reflections_ = 0;
 
