@@ -35,6 +35,7 @@ io::json summary_json(MPI_Comm comm, const SummaryInputs<D>& in) {
   const std::vector<double> all = comm::gather_to_root(comm, mine);
   const long lost_all = comm::sum_to_root(comm, static_cast<long>(solver.lost()));
   const unsigned long long refl_all = comm::sum_to_root(comm, static_cast<unsigned long long>(solver.wall_reflections()));
+  const unsigned long long contacts_all = comm::sum_to_root(comm, static_cast<unsigned long long>(solver.contact_pushes()));
   const unsigned long long exc_all = comm::sum_to_root(comm, static_cast<unsigned long long>(solver.density_excursions()));
   const unsigned long long cross_all = comm::sum_to_root(comm, static_cast<unsigned long long>(solver.solid_crossings()));
   const unsigned long long reverts_all =
@@ -74,6 +75,7 @@ io::json summary_json(MPI_Comm comm, const SummaryInputs<D>& in) {
       loop_max * ranks * in.opt.threads * 1e6 / (static_cast<double>(solver.n_fluid()) * steps);
   s["peak_rss_mib"] = static_cast<double>(peak_rss_kib()) / 1024.0;
   s["wall_reflections"] = refl_all;
+  s["contact_pushes"] = contacts_all;  // particle-stages pushed off a wall by the contact layer (physics.wall_contact)
   s["density_excursions"] = exc_all;
   s["solid_crossings"] = cross_all;
   s["n_solid_ghosts"] = solver.n_solid_ghosts();

@@ -532,6 +532,7 @@ void read_physics(Reader& r, ObjectReader& root, CaseConfig& cfg) {
   if (auto v = r.number(physics.defaulted("delta_sph", 0.1), kUnit)) cfg.delta_sph = *v;
   if (auto v = r.boolean(physics.defaulted("shifting", true))) cfg.shifting = *v;
   if (auto v = r.choice(physics.defaulted("wall", "free_slip"), {"free_slip", "no_slip"})) cfg.wall = *v;
+  if (auto v = r.number(physics.defaulted("wall_contact", 0.1), closed(0, 0.25))) cfg.wall_contact = *v;
 }
 
 void read_output(Reader& r, ObjectReader& root, CaseConfig& cfg) {

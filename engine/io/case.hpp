@@ -123,6 +123,7 @@ struct CaseConfig {
   double delta_sph = 0.1;              // δ of seed eq. (5); 0 turns the term off
   bool shifting = true;
   std::string wall = "free_slip";      // or "no_slip"
+  double wall_contact = 0.1;           // contact layer depth / particle_spacing; 0: off (see Solver::contact_forces)
 
   // output
   double snapshot_interval = 0.1;  // s; 0 = only the final snapshot

@@ -305,6 +305,7 @@ void Solver<D>::compute_rates(bool with_shifting) {
     else if (delta) force_pass<true, false, true>(nullptr, nf, max_a2);
     else if (with_shifting) force_pass<false, true, true>(nullptr, nf, max_a2);
     else force_pass<false, false, true>(nullptr, nf, max_a2);
+    if (p_.contact > 0) contact_forces(max_a2);
     max_acc_ = std::sqrt(max_a2);
     return;
   }
@@ -338,6 +339,7 @@ void Solver<D>::compute_rates(bool with_shifting) {
   part(grad_first_q_);
   end_refresh();
   part(grad_last_q_);
+  if (p_.contact > 0) contact_forces(max_a2);
   max_acc_ = std::sqrt(max_a2);
 }
 

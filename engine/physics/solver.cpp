@@ -34,6 +34,7 @@ Solver<D>::Solver(const io::CaseConfig& cfg) {
   p_.delta = cfg.delta_sph;
   p_.shifting = cfg.shifting;
   p_.no_slip = cfg.wall == "no_slip";
+  p_.contact = cfg.wall_contact * cfg.particle_spacing;
   p_.kernel = kernel_from_name(cfg.kernel);
   p_.cfl = cfg.cfl;
   p_.dt_fixed = cfg.dt_fixed;

@@ -48,6 +48,7 @@ struct SolverParams {
   double delta = 0.1;       // δ-SPH coefficient
   bool shifting = true;
   bool no_slip = false;
+  double contact = 0;       // wall contact layer depth (m); 0: off
   KernelKind kernel = KernelKind::wendland_c2;
   double cfl = 0.2;
   std::optional<double> dt_fixed;
@@ -174,6 +175,8 @@ class Solver {
   // The wall node of ghost particle i (sorted index).
   const GhostNode<D>& ghost_node(std::size_t i) const { return ghosts_[static_cast<std::size_t>(ghost_ref_[i])]; }
   std::uint64_t wall_reflections() const { return wall_reflections_; }
+  // Particle-stages that felt the wall contact (this rank's owned fluid, since the start or restart).
+  std::uint64_t contact_pushes() const { return contact_pushes_; }
 
   // --- solids (issue 13): ghost-particle bodies moving with their prescribed motion ---
   const std::vector<io::SolidSpec>& solids() const { return solids_; }
@@ -271,6 +274,12 @@ class Solver {
   template <class Fn>
   void for_each_fluid_near(std::uint32_t cell, Fn&& fn) const;
   void keep_inside_walls();
+  // Wall contact (physics.wall_contact > 0): adds to each owned fluid particle's acceleration the
+  // push off every tank wall and solid boundary nearer than the contact layer's depth
+  // (terms::contact_accel), and to each solid's force and torque the reaction; max_a2 grows with
+  // it, so dt follows the contact. Elementwise for the tank, exact sums for the solids: the same
+  // bits for any rank or thread count.
+  void contact_forces(double& max_a2);
   // Solids: move every solid ghost (all local particles, or the list of the last sort) to time t
   // and set the stage kinematics; push fluid found inside a solid back out; the sponge.
   // Out of line (noinline): the step loop of a case without solids compiles as it did before
@@ -367,6 +376,7 @@ class Solver {
   std::int64_t steps_begun_early_ = 0, early_starts_dropped_ = 0;
   bool keep_lists(const std::array<double, 3>& m, double dt) const;
   std::uint64_t wall_reflections_ = 0;
+  std::uint64_t contact_pushes_ = 0;
 
   // solids (empty for a case without them: nothing below is touched in the step loop)
   std::vector<io::SolidSpec> solids_;

@@ -15,6 +15,7 @@
 
 #include "physics/lanes.hpp"
 #include "physics/pair_terms.hpp"
+#include "physics/solid_geometry.hpp"
 #include "physics/solver_internal.hpp"
 
 namespace sph {
@@ -273,6 +274,109 @@ void Solver<D>::keep_inside_walls() {
 }
 
 template <int D>
+void Solver<D>::contact_forces(double& max_a2) {
+  // The ghosts hold the fluid's first row half a spacing off a wall through pressure. Where that
+  // pressure is near zero (a free-surface film or a jet's tip running into a wall) or where the
+  // flow turns round a convex corner, a particle could still reach the wall and cross it. The
+  // contact layer stops it first: a push along the wall's normal (the direction from the nearest
+  // boundary point) within p_.contact of the boundary, which no particle of a regular flow comes
+  // near, so a case where nothing comes that close runs bit for bit as without it.
+  const double d0 = p_.contact, c0 = p_.c0, dx = p_.dx;
+  const std::uint32_t* FI = fluid_idx_.data();
+  const std::size_t nf = fluid_idx_.size();
+  auto add = [&](std::size_t q, const double* push) {
+    double a2 = 0;
+    for (int a = 0; a < D; ++a) {
+      acc_[a][q] += push[a];
+      a2 += acc_[a][q] * acc_[a][q];
+    }
+    return a2;
+  };
+  double worst = max_a2;
+  std::uint64_t hits = 0;
+  // The tank's walls (the top only when closed): elementwise, threaded.
+#pragma omp parallel for schedule(static) reduction(max : worst) reduction(+ : hits)
+  for (std::size_t q = 0; q < nf; ++q) {
+    const std::uint32_t i = FI[q];
+    double push[D] = {};
+    bool hit = false;
+    for (int a = 0; a < D; ++a) {
+      const double lo = terms::contact_accel(x_[a][i] - tank_.min[a], d0, c0, dx);
+      const double hi = open_top_ && a == vertical_axis ? 0.0 : terms::contact_accel(tank_.max[a] - x_[a][i], d0, c0, dx);
+      push[a] = lo - hi;
+      hit = hit || lo > 0 || hi > 0;
+    }
+    if (!hit) continue;
+    ++hits;
+    worst = std::max(worst, add(q, push));
+  }
+  // The solids, at their place at this stage: the nearest point of each one's boundary (the
+  // particle is outside; one inside is keep_outside_solids' business), and the reaction on the
+  // solid, -m a at that point, summed exactly (any order, the same bits).
+  for (std::size_t s = 0; s < solids_.size(); ++s) {
+    const io::SolidSpec& sp = solids_[s];
+    const geom::Placement pl(solid_ref0_[s], kin_[s].d, kin_[s].theta);
+    io::Box b = geom::placed_bounds(sp, D, pl);
+    for (int a = 0; a < D; ++a) {
+      b.min[a] -= d0;
+      b.max[a] += d0;
+    }
+    const std::array<double, 3>& ref = stage_ref_[s];
+    for (std::size_t q = 0; q < nf; ++q) {
+      const std::uint32_t i = FI[q];
+      double p[D], r[D], c[D];
+      bool near = true;
+      for (int a = 0; a < D; ++a) {
+        p[a] = x_[a][i];
+        near = near && p[a] > b.min[a] && p[a] < b.max[a];
+      }
+      if (!near) continue;
+      pl.inverse_point(p, r, D);
+      if (geom::inside_solid(sp, D, r, geom::V3{0, 0, 0})) continue;
+      double d2 = std::numeric_limits<double>::infinity();
+      if (sp.is_box) {
+        d2 = 0;
+        for (int a = 0; a < D; ++a) {
+          c[a] = std::clamp(r[a], sp.box.min[a], sp.box.max[a]);
+          d2 += (r[a] - c[a]) * (r[a] - c[a]);
+        }
+      } else {
+        const auto& v = sp.vertices;
+        for (std::size_t e = 0; e < v.size(); ++e) {
+          const auto& v0 = v[e];
+          const auto& v1 = v[(e + 1) % v.size()];
+          const double ex = v1[0] - v0[0], ey = v1[1] - v0[1], len2 = ex * ex + ey * ey;
+          const double t = len2 > 0 ? std::clamp(((r[0] - v0[0]) * ex + (r[1] - v0[1]) * ey) / len2, 0.0, 1.0) : 0.0;
+          const double cx = v0[0] + t * ex, cy = v0[1] + t * ey;
+          const double e2 = (r[0] - cx) * (r[0] - cx) + (r[1] - cy) * (r[1] - cy);
+          if (e2 < d2) {
+            d2 = e2;
+            c[0] = cx;
+            c[1] = cy;
+          }
+        }
+      }
+      const double d = std::sqrt(d2);
+      const double k = d > 0 ? terms::contact_accel(d, d0, c0, dx) : 0.0;
+      if (k == 0) continue;
+      double n_rest[D], n[D], cw[D], push[D];
+      for (int a = 0; a < D; ++a) n_rest[a] = (r[a] - c[a]) / d;
+      pl.direction(n_rest, n, D);
+      pl.point(c, cw, D);
+      for (int a = 0; a < D; ++a) {
+        push[a] = k * n[a];
+        force_[s * D + static_cast<std::size_t>(a)].add(-mass_[i] * push[a]);
+      }
+      torque_[s].add(-mass_[i] * ((cw[0] - ref[0]) * push[1] - (cw[1] - ref[1]) * push[0]));
+      ++hits;
+      worst = std::max(worst, add(q, push));
+    }
+  }
+  max_a2 = worst;
+  contact_pushes_ += hits;
+}
+
+template <int D>
 double Solver<D>::halo_width() const {
   // Per axis, with rv the Verlet radius (the support plus the skin the fluid may move within a
   // step), for the interpolation of the ghosts, whose MLS needs the fluid within rv of the node:
@@ -315,6 +419,7 @@ template void Solver<2>::ghost_pass();
 template void Solver<2>::ghost_pass_tank(const std::uint32_t*, std::size_t);
 template NodeFit<2> Solver<2>::node_fit(std::size_t, std::uint32_t, const GhostNode<2>&) const;
 template void Solver<2>::keep_inside_walls();
+template void Solver<2>::contact_forces(double&);
 template double Solver<2>::halo_width() const;
 template double Solver<2>::halo_width_of(std::size_t) const;
 template void Solver<3>::select_active_ghosts();
@@ -322,6 +427,7 @@ template void Solver<3>::ghost_pass();
 template void Solver<3>::ghost_pass_tank(const std::uint32_t*, std::size_t);
 template NodeFit<3> Solver<3>::node_fit(std::size_t, std::uint32_t, const GhostNode<3>&) const;
 template void Solver<3>::keep_inside_walls();
+template void Solver<3>::contact_forces(double&);
 template double Solver<3>::halo_width() const;
 template double Solver<3>::halo_width_of(std::size_t) const;
 

@@ -105,6 +105,7 @@ TEST(CaseParse, MinimalCaseResolvesDefaults) {
   EXPECT_DOUBLE_EQ(cfg.delta_sph, 0.1);
   EXPECT_TRUE(cfg.shifting);
   EXPECT_EQ(cfg.wall, "free_slip");
+  EXPECT_DOUBLE_EQ(cfg.wall_contact, 0.1);
   EXPECT_DOUBLE_EQ(cfg.snapshot_interval, 0.1);
   EXPECT_DOUBLE_EQ(cfg.gauge_interval, 0.01);
   EXPECT_TRUE(cfg.gauges.empty());
@@ -342,6 +343,7 @@ const BadCase kBadCases[] = {
     // physics and output
     {"alpha_negative", R"({"physics": {"alpha": -0.5}})", "/physics/alpha", "expected a number in [0, 1], got -0.5"},
     {"smoothing_ratio_out_of_range", R"({"physics": {"smoothing_ratio": 3.5}})", "/physics/smoothing_ratio", "expected a number in [1, 3], got 3.5"},
+    {"wall_contact_out_of_range", R"({"physics": {"wall_contact": 0.5}})", "/physics/wall_contact", "expected a number in [0, 0.25], got 0.5"},
     {"delta_sph_above_one", R"({"physics": {"delta_sph": 1.5}})", "/physics/delta_sph", "in [0, 1]"},
     {"bad_kernel", R"({"physics": {"kernel": "gaussian"}})", "/physics/kernel", R"(expected one of "wendland_c2", "cubic_spline", got "gaussian")"},
     {"bad_wall", R"({"physics": {"wall": "sticky"}})", "/physics/wall", R"(expected one of "free_slip", "no_slip", got "sticky")"},

@@ -69,6 +69,53 @@ TEST(EquationOfState, LinearAndInvertible) {
                 1e-9 * (1 + std::abs(p)));
 }
 
+TEST(PairTerms, WallContactActsOnlyInsideItsLayer) {
+  // (0.1 c0²/dx)(1 - d/d0)² within the layer, 0 from its edge on: a particle of a regular flow,
+  // half a spacing or more off the wall, never feels it.
+  const double c0 = 31.3, dx = 0.02, d0 = 0.1 * dx, full = 0.1 * c0 * c0 / dx;
+  EXPECT_EQ(sph::terms::contact_accel(d0, d0, c0, dx), 0.0);
+  EXPECT_EQ(sph::terms::contact_accel(0.5 * dx, d0, c0, dx), 0.0);
+  EXPECT_DOUBLE_EQ(sph::terms::contact_accel(0.0, d0, c0, dx), full);
+  EXPECT_DOUBLE_EQ(sph::terms::contact_accel(-0.01 * dx, d0, c0, dx), full);  // already past it: the full push
+  EXPECT_DOUBLE_EQ(sph::terms::contact_accel(0.5 * d0, d0, c0, dx), 0.25 * full);
+  double last = full;
+  for (int k = 1; k <= 10; ++k) {
+    const double a = sph::terms::contact_accel(k * 0.1 * d0, d0, c0, dx);
+    EXPECT_LT(a, last);
+    last = a;
+  }
+}
+
+TEST(PairTerms, WallContactStopsWhatItsWorkCanStop) {
+  // A particle running into a wall (at d = 0) with the engine's predictor-corrector and its
+  // acoustic dt (0.2 h / c0, h = 1.5 dx): below the layer's stopping speed c0 (d0 / (15 dx))^½ it
+  // turns back before the wall and leaves no faster than it came (no energy gained); well above
+  // that speed it gets through.
+  const double c0 = 31.3, dx = 0.02, d0 = 0.1 * dx, dt = 0.2 * 1.5 * dx / c0;
+  const double stop = c0 * std::sqrt(d0 / (15.0 * dx));
+  auto run = [&](double speed, double& closest, double& out_speed) {
+    double x = 0.5 * dx, u = -speed;
+    closest = x;
+    for (int n = 0; n < 2000 && x < 0.5 * dx + 1e-12; ++n) {
+      const double a0 = sph::terms::contact_accel(x, d0, c0, dx);
+      const double xh = x + 0.5 * dt * u, uh = u + 0.5 * dt * a0;
+      const double ah = sph::terms::contact_accel(xh, d0, c0, dx);
+      x = x + dt * (u + 0.5 * dt * ah);
+      u = u + dt * ah;
+      (void)uh;
+      closest = std::min(closest, x);
+    }
+    out_speed = u;
+  };
+  double closest = 0, out = 0;
+  run(0.8 * stop, closest, out);
+  EXPECT_GT(closest, 0.0) << "stopping speed " << stop << " m/s";
+  EXPECT_GT(out, 0.0);
+  EXPECT_LT(out, 1.05 * 0.8 * stop);
+  run(2.0 * stop, closest, out);
+  EXPECT_LT(closest, 0.0);
+}
+
 TEST(PairTerms, SignsAndSymmetry) {
   // Two particles approaching along x: continuity raises density, viscosity repels,
   // positive pressure repels; δ diffusion moves density from high to low.

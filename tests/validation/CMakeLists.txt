@@ -14,7 +14,7 @@ gtest_discover_tests(sph-engine-tests TEST_FILTER "Validation*" PROPERTIES LABEL
 # Stability where methods fail (CI-sized; the full study is tests/validation/study.py). Each runs
 # the engine on short cases and asserts what the study measured, with the tolerances argued in
 # the README. Needs Debian's python3-numpy and python3-h5py.
-foreach(check delta_noise shifting_order dt_edge still_water_long impact_bounded impact_3d wall_profile)
+foreach(check delta_noise shifting_order dt_edge still_water_long impact_bounded impact_3d wall_profile wall_contact)
   add_test(NAME Validation.Stability.${check}
            COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/stability_checks.py $<TARGET_FILE:sph-engine> ${check}
                    ${CMAKE_CURRENT_BINARY_DIR}/stability_${check})

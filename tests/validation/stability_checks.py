@@ -200,6 +200,42 @@ def wall_profile(engine, work):
     return ok
 
 
+def wall_contact(engine, work):
+    # The contact layer (physics.wall_contact, 0.1 dx by default) against none. The dam break at
+    # H/dx = 25 to 2 s: without it, particles cross the right wall at the impact and are mirrored
+    # back (53 on 2026-12-24); with it, none cross, the run is the same bit for bit until a particle
+    # first comes within 0.1 dx of a wall (not before the front reaches the far wall), and the
+    # plateau moves by little (0.002 at H/dx 50). Still water, where nothing comes that close, is
+    # the same bit for bit.
+    sets = ["particle_spacing=0.04", "output.gauge_interval=0.005", "output.snapshot_interval=0"]
+    rc_on, _ = run(engine, DAM, f"{work}/on", sets)
+    rc_off, _ = run(engine, DAM, f"{work}/off", sets + ["physics.wall_contact=0"])
+    ok = check(rc_on == 0 and rc_off == 0, "both dam breaks complete")
+    if not ok:
+        return False
+    son, goff = metrics.read_run(f"{work}/on"), metrics.read_run(f"{work}/off")
+    (s_on, g_on), (s_off, g_off) = son, goff
+    print(f"with the layer: {s_on['wall_reflections']} reflections, {s_on['contact_pushes']} pushes; "
+          f"without: {s_off['wall_reflections']} reflections, {s_off['contact_pushes']} pushes")
+    ok &= check(s_off["wall_reflections"] > 0 and s_off["contact_pushes"] == 0, "without the layer particles cross the walls")
+    ok &= check(s_on["wall_reflections"] == 0 and s_on["contact_pushes"] > 0, "with it none crosses, and the layer acted")
+    t_on, t_off = g_on["t"], g_off["t"]
+    same = 0
+    while same < min(len(t_on), len(t_off)) and all(g_on[k][same] == g_off[k][same] or (g_on[k][same] != g_on[k][same] and g_off[k][same] != g_off[k][same]) for k in g_on):
+        same += 1
+    t_same = t_on[same - 1] if same else 0.0
+    ok &= check(t_same >= 0.6, f"the gauges are the same bit for bit up to t = {t_same:.3f} s (>= 0.6 s: the front is still on its way)")
+    m_on, m_off = metrics.run_metrics(f"{work}/on"), metrics.run_metrics(f"{work}/off")
+    ok &= check(abs(m_on["plateau"] - m_off["plateau"]) < 0.05,
+                f"the 0.19H plateau moves by {m_on['plateau'] - m_off['plateau']:+.3f} rho g H (< 0.05)")
+    still = ["time.end=1.0", "output.snapshot_interval=0"]
+    rc1, _ = run(engine, STILL, f"{work}/still_on", still)
+    rc2, _ = run(engine, STILL, f"{work}/still_off", still + ["physics.wall_contact=0"])
+    with open(f"{work}/still_on/gauges.csv", "rb") as a, open(f"{work}/still_off/gauges.csv", "rb") as b:
+        ok &= check(rc1 == 0 and rc2 == 0 and a.read() == b.read(), "still water is the same bit for bit with and without it")
+    return ok
+
+
 if __name__ == "__main__":
     engine, name, work = sys.argv[1], sys.argv[2], sys.argv[3]
     os.makedirs(work, exist_ok=True)
