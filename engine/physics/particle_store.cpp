@@ -103,6 +103,17 @@ void Solver<D>::sort_particles() {
   select_active_ghosts();
   if (solids_.empty()) split_for_overlap();  // with solids the passes run in blocking order
   record_solid_build();
+  contact_q_.clear();
+  if (p_.contact > 0) {
+    const double reach = p_.contact + skin_;
+    for (std::size_t q = 0; q < fluid_idx_.size(); ++q) {
+      const std::uint32_t i = fluid_idx_[q];
+      bool near = false;
+      for (int a = 0; a < D; ++a)
+        near = near || x_[a][i] - tank_.min[a] < reach || (tank_.max[a] - x_[a][i] < reach && !(open_top_ && a == vertical_axis));
+      if (near) contact_q_.push_back(static_cast<std::uint32_t>(q));
+    }
+  }
   for (int a = 0; a < D; ++a) {
     x_build_[a].resize(fluid_idx_.size());
     for (std::size_t q = 0; q < fluid_idx_.size(); ++q) x_build_[a][q] = x_[a][fluid_idx_[q]];

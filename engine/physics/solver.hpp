@@ -377,6 +377,9 @@ class Solver {
   bool keep_lists(const std::array<double, 3>& m, double dt) const;
   std::uint64_t wall_reflections_ = 0;
   std::uint64_t contact_pushes_ = 0;
+  // Positions in fluid_idx_ of the fluid within the contact layer plus the skin of a tank wall at
+  // the last build: no other particle can reach the layer before the next one (keep_lists).
+  std::vector<std::uint32_t> contact_q_;
 
   // solids (empty for a case without them: nothing below is touched in the step loop)
   std::vector<io::SolidSpec> solids_;

@@ -294,9 +294,13 @@ void Solver<D>::contact_forces(double& max_a2) {
   };
   double worst = max_a2;
   std::uint64_t hits = 0;
-  // The tank's walls (the top only when closed): elementwise, threaded.
+  // The tank's walls (the top only when closed), for the fluid that was near one at the build
+  // (contact_q_): elementwise, threaded.
+  const std::uint32_t* CQ = contact_q_.data();
+  const std::size_t nc = contact_q_.size();
 #pragma omp parallel for schedule(static) reduction(max : worst) reduction(+ : hits)
-  for (std::size_t q = 0; q < nf; ++q) {
+  for (std::size_t k = 0; k < nc; ++k) {
+    const std::size_t q = CQ[k];
     const std::uint32_t i = FI[q];
     double push[D] = {};
     bool hit = false;
