@@ -56,9 +56,8 @@ inline double pressure_from_density(double rho, double rho0, double c2) { return
 // over the layer, c0² d0 / (30 dx), stops a particle that enters it at up to c0 (d0 / (15 dx))^½
 // normal to the wall (0.08 c0 for d0 = 0.1 dx: four to ten times the speeds measured at the
 // crossings it prevents), and its stiffness keeps ω dt below 0.5 at the acoustic dt. A stiffer
-// layer (c0²/dx)
-// stopped the same particles but put three times the hydrodynamic force into a plate's force at
-// the pushes (focused_wave_2d: 498 against 161 N/m; 364 with this one).
+// layer (c0²/dx) stopped the same particles but put three times the hydrodynamic force into a
+// plate's force at the pushes (focused_wave_2d: 498 against 161 N/m; 364 with this one).
 inline double contact_accel(double d, double d0, double c0, double dx) {
   if (!(d < d0)) return 0.0;
   const double s = 1.0 - (d > 0 ? d : 0.0) / d0;
