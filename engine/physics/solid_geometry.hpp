@@ -6,6 +6,7 @@
 #pragma once
 
 #include <algorithm>
+#include <limits>
 #include <array>
 #include <cmath>
 #include <cstddef>
@@ -383,6 +384,35 @@ inline io::Box placed_bounds(const io::SolidSpec& s, int D, const Placement& pl)
 }
 
 // Whether a point lies inside a solid displaced by `d` (the crossing test).
+// The nearest point c of a solid's boundary (its rest frame) to a point p outside it, and the
+// squared distance |p - c|² (the wall contact layer's normal runs from c to p).
+inline double nearest_boundary_point(const io::SolidSpec& s, int D, const double* p, double* c) {
+  if (s.is_box) {
+    double d2 = 0;
+    for (int a = 0; a < D; ++a) {
+      c[a] = std::clamp(p[a], s.box.min[a], s.box.max[a]);
+      d2 += (p[a] - c[a]) * (p[a] - c[a]);
+    }
+    return d2;
+  }
+  double d2 = std::numeric_limits<double>::infinity();
+  const auto& v = s.vertices;
+  for (std::size_t e = 0; e < v.size(); ++e) {
+    const auto& v0 = v[e];
+    const auto& v1 = v[(e + 1) % v.size()];
+    const double ex = v1[0] - v0[0], ey = v1[1] - v0[1], len2 = ex * ex + ey * ey;
+    const double t = len2 > 0 ? std::clamp(((p[0] - v0[0]) * ex + (p[1] - v0[1]) * ey) / len2, 0.0, 1.0) : 0.0;
+    const double cx = v0[0] + t * ex, cy = v0[1] + t * ey;
+    const double e2 = (p[0] - cx) * (p[0] - cx) + (p[1] - cy) * (p[1] - cy);
+    if (e2 < d2) {
+      d2 = e2;
+      c[0] = cx;
+      c[1] = cy;
+    }
+  }
+  return d2;
+}
+
 inline bool inside_solid(const io::SolidSpec& s, int D, const double* p, const V3& d) {
   if (s.is_box) {
     for (int a = 0; a < D; ++a)

@@ -327,6 +327,7 @@ void Solver<D>::contact_forces(double& max_a2) {
     }
     const std::array<double, 3>& ref = stage_ref_[s];
     for (std::size_t q = 0; q < nf; ++q) {
+      if (!near_solid_q_[q]) continue;  // no solid ghost within its list's reach since the build
       const std::uint32_t i = FI[q];
       double p[D], r[D], c[D];
       bool near = true;
@@ -337,30 +338,7 @@ void Solver<D>::contact_forces(double& max_a2) {
       if (!near) continue;
       pl.inverse_point(p, r, D);
       if (geom::inside_solid(sp, D, r, geom::V3{0, 0, 0})) continue;
-      double d2 = std::numeric_limits<double>::infinity();
-      if (sp.is_box) {
-        d2 = 0;
-        for (int a = 0; a < D; ++a) {
-          c[a] = std::clamp(r[a], sp.box.min[a], sp.box.max[a]);
-          d2 += (r[a] - c[a]) * (r[a] - c[a]);
-        }
-      } else {
-        const auto& v = sp.vertices;
-        for (std::size_t e = 0; e < v.size(); ++e) {
-          const auto& v0 = v[e];
-          const auto& v1 = v[(e + 1) % v.size()];
-          const double ex = v1[0] - v0[0], ey = v1[1] - v0[1], len2 = ex * ex + ey * ey;
-          const double t = len2 > 0 ? std::clamp(((r[0] - v0[0]) * ex + (r[1] - v0[1]) * ey) / len2, 0.0, 1.0) : 0.0;
-          const double cx = v0[0] + t * ex, cy = v0[1] + t * ey;
-          const double e2 = (r[0] - cx) * (r[0] - cx) + (r[1] - cy) * (r[1] - cy);
-          if (e2 < d2) {
-            d2 = e2;
-            c[0] = cx;
-            c[1] = cy;
-          }
-        }
-      }
-      const double d = std::sqrt(d2);
+      const double d = std::sqrt(geom::nearest_boundary_point(sp, D, r, c));
       const double k = d > 0 ? terms::contact_accel(d, d0, c0, dx) : 0.0;
       if (k == 0) continue;
       double n_rest[D], n[D], cw[D], push[D];
