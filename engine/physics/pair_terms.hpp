@@ -5,6 +5,8 @@
 // four pairs at once (lanes::vd, physics/lanes.hpp): one definition of each formula for both.
 #pragma once
 
+#include <algorithm>
+
 namespace sph::terms {
 
 // Pressure gradient, seed eq. (2): -(1/rho_i) Σ (p_j + p_i) ∇_i W_ij V_j.
@@ -62,6 +64,18 @@ inline double contact_accel(double d, double d0, double c0, double dx) {
   if (!(d < d0)) return 0.0;
   const double s = 1.0 - (d > 0 ? d : 0.0) / d0;
   return 0.1 * c0 * c0 / dx * s * s;
+}
+// The push the engine applies: contact_accel with a dashpot across the layer, max(0, (0.1 c0²/dx) s² −
+// (2 c0/dx) s un), s = 1 − d/d0, un the particle's velocity relative to the wall along the normal away
+// from it. The dashpot (critical for the layer's stiffness; (2 c0/dx) dt = 0.6 at the acoustic dt)
+// stops a particle that runs in sooner, and takes from one that leaves: a particle that shifting or a
+// slow drift puts inside the layer leaves at no more than 0.05 c0 s, not with the layer's stored
+// work (up to 0.08 c0 from a push by distance alone, which threw a film running up a wall off it).
+// It never pulls.
+inline double contact_push(double d, double un, double d0, double c0, double dx) {
+  if (!(d < d0)) return 0.0;
+  const double s = 1.0 - (d > 0 ? d : 0.0) / d0;
+  return std::max(0.0, 0.1 * c0 * c0 / dx * s * s - 2.0 * c0 / dx * s * un);
 }
 inline double density_from_pressure(double p, double rho0, double c2) { return rho0 + p / c2; }
 

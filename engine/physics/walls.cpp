@@ -305,8 +305,9 @@ void Solver<D>::contact_forces(double& max_a2) {
     double push[D] = {};
     bool hit = false;
     for (int a = 0; a < D; ++a) {
-      const double lo = terms::contact_accel(x_[a][i] - tank_.min[a], d0, c0, dx);
-      const double hi = open_top_ && a == vertical_axis ? 0.0 : terms::contact_accel(tank_.max[a] - x_[a][i], d0, c0, dx);
+      const double lo = terms::contact_push(x_[a][i] - tank_.min[a], u_[a][i], d0, c0, dx);
+      const double hi =
+          open_top_ && a == vertical_axis ? 0.0 : terms::contact_push(tank_.max[a] - x_[a][i], -u_[a][i], d0, c0, dx);
       push[a] = lo - hi;
       hit = hit || lo > 0 || hi > 0;
     }
@@ -329,7 +330,7 @@ void Solver<D>::contact_forces(double& max_a2) {
     for (std::size_t q = 0; q < nf; ++q) {
       if (!near_solid_q_[q]) continue;  // no solid ghost within its list's reach since the build
       const std::uint32_t i = FI[q];
-      double p[D], r[D], c[D];
+      double p[D], r[D], c[D] = {};
       bool near = true;
       for (int a = 0; a < D; ++a) {
         p[a] = x_[a][i];
@@ -339,12 +340,22 @@ void Solver<D>::contact_forces(double& max_a2) {
       pl.inverse_point(p, r, D);
       if (geom::inside_solid(sp, D, r, geom::V3{0, 0, 0})) continue;
       const double d = std::sqrt(geom::nearest_boundary_point(sp, D, r, c));
-      const double k = d > 0 ? terms::contact_accel(d, d0, c0, dx) : 0.0;
-      if (k == 0) continue;
+      if (!(d > 0 && d < d0)) continue;
       double n_rest[D], n[D], cw[D], push[D];
       for (int a = 0; a < D; ++a) n_rest[a] = (r[a] - c[a]) / d;
       pl.direction(n_rest, n, D);
       pl.point(c, cw, D);
+      // the particle's velocity relative to the wall at that point, along the normal
+      const solids::Kinematics& kw = kin_[s];
+      double un = 0;
+      for (int a = 0; a < D; ++a) {
+        double uw = kw.u[a];
+        if (a == 0) uw -= kw.omega * (cw[1] - ref[1]);
+        if (a == 1) uw += kw.omega * (cw[0] - ref[0]);
+        un += (u_[a][i] - uw) * n[a];
+      }
+      const double k = terms::contact_push(d, un, d0, c0, dx);
+      if (k == 0) continue;
       for (int a = 0; a < D; ++a) {
         push[a] = k * n[a];
         force_[s * D + static_cast<std::size_t>(a)].add(-mass_[i] * push[a]);

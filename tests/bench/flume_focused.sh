@@ -41,7 +41,7 @@ for c, gauges in (("focused_wave_2d_noplate", ("eta_focus", "eta_26885", "eta_24
               f"linear {r['linear_crest']:.4f} m at {r['linear_time']:.3f} s: ratio {r['crest_ratio']:.3f}, "
               f"time {r['time_err']:+.3f} s; trough {r['trough']:.4f} m")
     for k, v in res[c][gauges[0]].items():
-        if k.endswith("_fx_max") or k.endswith("_fx_min"):
+        if "_fx_" in k:
             print(f"   {k} = {v:.1f} N/m")
     s = os.path.join(out, "summary.json")
     if os.path.exists(s):

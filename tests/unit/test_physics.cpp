@@ -89,31 +89,36 @@ TEST(PairTerms, WallContactActsOnlyInsideItsLayer) {
 TEST(PairTerms, WallContactStopsWhatItsWorkCanStop) {
   // A particle running into a wall (at d = 0) with the engine's predictor-corrector and its
   // acoustic dt (0.2 h / c0, h = 1.5 dx): below the layer's stopping speed c0 (d0 / (15 dx))^½ it
-  // turns back before the wall and leaves no faster than it came (no energy gained); well above
-  // that speed it gets through.
+  // stops before the wall and is given little back (the push acts only while it moves in); well
+  // above that speed it gets through. A particle put inside the layer at rest stays at rest.
   const double c0 = 31.3, dx = 0.02, d0 = 0.1 * dx, dt = 0.2 * 1.5 * dx / c0;
   const double stop = c0 * std::sqrt(d0 / (15.0 * dx));
-  auto run = [&](double speed, double& closest, double& out_speed) {
-    double x = 0.5 * dx, u = -speed;
+  auto run = [&](double x, double u, double& closest, double& out_speed) {
     closest = x;
-    for (int n = 0; n < 2000 && x < 0.5 * dx + 1e-12; ++n) {
-      const double a0 = sph::terms::contact_accel(x, d0, c0, dx);
+    for (int n = 0; n < 2000 && x < 0.5 * dx + 1e-12 && x > -dx; ++n) {
+      const double a0 = sph::terms::contact_push(x, u, d0, c0, dx);
       const double xh = x + 0.5 * dt * u, uh = u + 0.5 * dt * a0;
-      const double ah = sph::terms::contact_accel(xh, d0, c0, dx);
+      const double ah = sph::terms::contact_push(xh, uh, d0, c0, dx);
       x = x + dt * (u + 0.5 * dt * ah);
       u = u + dt * ah;
-      (void)uh;
       closest = std::min(closest, x);
     }
     out_speed = u;
   };
   double closest = 0, out = 0;
-  run(0.8 * stop, closest, out);
+  run(0.5 * dx, -0.8 * stop, closest, out);
   EXPECT_GT(closest, 0.0) << "stopping speed " << stop << " m/s";
-  EXPECT_GT(out, 0.0);
-  EXPECT_LT(out, 1.05 * 0.8 * stop);
-  run(2.0 * stop, closest, out);
+  // It leaves with what the last push overshoots by (at most dt times the push, here 0.31 m/s, 15 %
+  // of the speed it came with, 2 % of its energy); a push by distance alone gave it all back.
+  EXPECT_GE(out, 0.0);
+  EXPECT_LT(out, 0.2 * 0.8 * stop) << "the layer gave back what it took";
+  run(0.5 * dx, -2.0 * stop, closest, out);
   EXPECT_LT(closest, 0.0);
+  run(0.5 * d0, 0.0, closest, out);
+  EXPECT_EQ(out, 0.0);
+  EXPECT_EQ(closest, 0.5 * d0);
+  EXPECT_EQ(sph::terms::contact_push(0.5 * d0, 1e-3, d0, c0, dx), 0.0);
+  EXPECT_EQ(sph::terms::contact_push(0.5 * d0, -1e-3, d0, c0, dx), sph::terms::contact_accel(0.5 * d0, d0, c0, dx));
 }
 
 TEST(PairTerms, SignsAndSymmetry) {

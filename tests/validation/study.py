@@ -120,6 +120,7 @@ def record_of(out, case, label, study, switches=None, level=None, order=False):
         # the ranks' thread CPU time in the SPH passes: the cost where the machine was shared
         "sph_cpu_seconds": sum(r.get("sph_cpu", 0.0) for r in summary.get("per_rank", [])),
         "wall_reflections": summary.get("wall_reflections", 0), "lost_particles": summary.get("lost_particles", 0),
+        "contact_pushes": summary.get("contact_pushes", 0),
         "dir": out,
     }
     # an unstable run keeps the metrics of the part it ran (its final snapshot is not written)
@@ -127,11 +128,22 @@ def record_of(out, case, label, study, switches=None, level=None, order=False):
     return rec
 
 
+def chosen(args, case, lv=None):
+    """Whether --cases (all cases when absent) names this case, and this level of it."""
+    if args.cases is None:
+        return True
+    if case not in args.cases:
+        return False
+    return lv is None or args.cases[case] is None or lv in args.cases[case]
+
+
 def resolution_runs(args):
     """Futures of the resolution runs' records (run on args.pool)."""
     recs = []
     for case, st in STUDY.items():
         for lv in st["levels"]:
+            if not chosen(args, case, lv):
+                continue
             dx = st["H"] / lv
             recs.append(args.pool.submit(run_case, args, case, f"H_dx_{lv:g}",
                                          st["sets"] + [f"particle_spacing={dx:.9g}"], "resolution", level=lv))
@@ -142,7 +154,7 @@ def ablation_runs(args):
     recs = []
     for case, st in STUDY.items():
         lv = st["ablation_level"]
-        if lv is None:
+        if lv is None or not chosen(args, case):
             continue
         dx = st["H"] / lv
         for label, sw in ABLATION:
@@ -324,10 +336,10 @@ def stability(args, records):
                  f"wall reflections {summary.get('wall_reflections')}, lost {summary.get('lost_particles')}"))
     # violent impact: the resolution runs
     for rr in records:
-        if rr["case"] == "dam_break_2d" and rr["study"] == "resolution" and "p_max" in rr["metrics"]:
-            rows.append((f"violent impact, H/dx = {rr['H_over_dx']}",
+        if rr["case"].startswith("dam_break") and rr["study"] == "resolution" and "p_max" in rr["metrics"]:
+            rows.append((f"violent impact{', 3D' if rr['case'] == 'dam_break_3d' else ''}, H/dx = {rr['H_over_dx']}",
                          f"wall pressure {fmt(rr['metrics']['p_min'])} .. {fmt(rr['metrics']['p_max'])} rho g H; "
-                         f"wall reflections {rr['wall_reflections']}"))
+                         f"wall reflections {rr['wall_reflections']}, contact-layer pushes {rr.get('contact_pushes', '–')}"))
     lines = ["# Stability where methods fail", "", "| scene | measured |", "|---|---|"]
     lines += [f"| {a} | {b} |" for a, b in rows]
     return "\n".join(lines) + "\n"
@@ -423,9 +435,19 @@ def main():
     ap.add_argument("--jobs", type=int, default=1, help="runs side by side (each one rank)")
     ap.add_argument("--only", choices=["resolution", "ablation"],
                     help="run just these runs into the work folder and write no results (to split the work)")
+    ap.add_argument("--cases", metavar="CASE[:H_dx:H_dx...][,...]",
+                    help="the full study for these cases only (and only these levels where given); the records of "
+                         "the others are kept from accuracy_vs_cost.json")
     ap.add_argument("--update", metavar="CASE:H_dx[=RUN_DIR][,...]",
                     help="rerun these resolution runs (or take them from RUN_DIR) and replace their records")
     args = ap.parse_args()
+    if args.cases is not None:
+        spec, args.cases = args.cases, {}
+        for item in spec.split(","):
+            case, *lvs = item.split(":")
+            if case not in STUDY:
+                raise SystemExit(f"--cases: {case} is not a case of the study ({', '.join(STUDY)})")
+            args.cases[case] = [int(v) for v in lvs] or None
     args.pool = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, args.jobs))
     os.makedirs(args.work, exist_ok=True)
     os.makedirs(RESULTS, exist_ok=True)
@@ -438,8 +460,15 @@ def main():
             f.result()
         return
     records = [f.result() for f in resolution_runs(args) + ablation_runs(args)]
-    out = [{k: v for k, v in r.items() if k != "dir"} for r in records]
     path = os.path.join(RESULTS, "accuracy_vs_cost.json")
+    if args.cases is not None:  # keep the records this run did not redo, in their order
+        redone = {(r["case"], r["study"], r["H_over_dx"] if r["study"] == "resolution" else r["label"]) for r in records}
+        kept = [r for r in json.load(open(path))["runs"]
+                if (r["case"], r["study"], r["H_over_dx"] if r["study"] == "resolution" else r["label"]) not in redone]
+        order = {case: i for i, case in enumerate(STUDY)}
+        records = sorted(kept + records, key=lambda r: (r["study"] != "resolution", order.get(r["case"], len(order)),
+                                                        r["H_over_dx"] or 0))
+    out = [{k: v for k, v in r.items() if k != "dir"} for r in records]
     json.dump({"generated_by": "tests/validation/study.py", "runs": out}, open(path, "w"), indent=1)
     chart(records, os.path.join(RESULTS, "accuracy_vs_cost.png"))
     open(os.path.join(RESULTS, "ablation.md"), "w").write(ablation_table(records))

@@ -360,6 +360,14 @@ def focused_report(run_dir, case=None, gauge=None):
             fx = gz[col]
             out[col + "_max"] = float(np.nanmax(fx))
             out[col + "_min"] = float(np.nanmin(fx))
+            # The wave load: the running mean over 50 ms, a twentieth of the group's shortest period (it keeps
+            # 99.6 % of a 1 Hz component), without the spikes of single particles pushed at a corner (the
+            # contact layer's reactions last a few steps; the gauges sample them).
+            n = max(1, int(round(0.05 / float(np.median(np.diff(t)))))) if len(t) > 1 else 1
+            smooth = np.convolve(fx, np.ones(n) / n, "valid")
+            out[col + "_max_50ms"] = float(np.nanmax(smooth))
+            out[col + "_min_50ms"] = float(np.nanmin(smooth))
+            out[col + "_rms"] = float(np.sqrt(np.nanmean(fx ** 2)))
     return out
 
 
