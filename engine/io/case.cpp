@@ -1030,7 +1030,7 @@ const std::vector<std::string>& accuracy_metrics() {
                                                  "surface_drift_dx", "wave_a1_err",     "wave_a2_err",
                                                  "wave_phase_T",  "wave_decay_per_L", "wave_reflection", "focus_crest_err",
                                                  "focus_time_err", "wedge_v20_err", "wedge_peak_err",
-                                                 "wedge_peak_time_err"};
+                                                 "wedge_peak_time_err", "crossings"};
   return names;
 }
 

@@ -22,9 +22,10 @@ foreach(check delta_noise shifting_order dt_edge still_water_long impact_bounded
     ENVIRONMENT "SPH_SHARED_DIR=${PROJECT_SOURCE_DIR}/../shared")
 endforeach()
 
-# Waves (issue 13): the analysis of tests/validation/waves.py on synthetic signals, and the Stokes flume at
-# a CI resolution (d/dx = 14, periods 5-6 after the ramp, 2 ranks), judged against the README's figures.
-foreach(check analysis flume)
+# Waves (issue 13): the analysis of tests/validation/waves.py on synthetic signals, the Stokes flume at
+# a CI resolution (d/dx = 14, periods 5-6 after the ramp, 2 ranks), and the focused group with and without
+# the plate (0.05 m, to 15 and 16 s, 2 ranks), judged against the README's figures.
+foreach(check analysis flume focused)
   add_test(NAME Validation.Waves.${check}
            COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/wave_checks.py $<TARGET_FILE:sph-engine> ${check}
                    ${CMAKE_CURRENT_BINARY_DIR}/waves_${check})

@@ -334,6 +334,28 @@ def flume_metrics(run, case):
     return m
 
 
+def focused_metrics(run, case):
+    """A focused group (a piston_focused paddle and an elevation gauge eta_focus at its focus:
+    focused_wave_2d_noplate) against linear superposition, as its accuracy_target names them:
+    focus_crest_err = |crest / linear crest - 1|, focus_time_err = |crest time - linear's| (s)."""
+    if not any(s.get("motion", {}).get("kind") == "piston_focused" for s in case.get("solids", [])):
+        return {}
+    if not any(g["name"] == "eta_focus" for g in case.get("gauges", [])):
+        return {}
+    import waves  # noqa: E402 (beside this file)
+    r = waves.focused_report(run, case, gauge="eta_focus")
+    return {"focus_crest_ratio": r["crest_ratio"], "focus_crest_err": abs(r["crest_ratio"] - 1),
+            "focus_time_err": abs(r["time_err"])}
+
+
+def crossings(run):
+    """Fluid particles found inside a solid or mirrored back at a tank wall over the run (summary.json; the
+    accuracy_target name `crossings`, issue 13: 0). Not a gauge metric: the service's accuracy API, which
+    reads gauges.csv only, does not give it."""
+    summary = json.load(open(os.path.join(run, "summary.json")))
+    return int(summary.get("solid_crossings", 0)) + int(summary.get("wall_reflections", 0))
+
+
 def run_metrics(run, order=False):
     summary, gauges = read_run(run)
     case = summary["resolved_case"]
@@ -345,6 +367,7 @@ def run_metrics(run, order=False):
     m.update(still_water_metrics(case, gauges))
     m.update(wedge_metrics(run, case))
     m.update(flume_metrics(run, case))
+    m.update(focused_metrics(run, case))
     if order:
         m.update(particle_order(run, case["particle_spacing"]))
     return m

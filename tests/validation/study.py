@@ -125,6 +125,7 @@ def record_of(out, case, label, study, switches=None, level=None, order=False):
     }
     # an unstable run keeps the metrics of the part it ran (its final snapshot is not written)
     rec["metrics"] = metrics.run_metrics(out, order=order)
+    rec["metrics"]["crossings"] = metrics.crossings(out)
     return rec
 
 

@@ -3,7 +3,7 @@
 the Stokes flume at a coarse resolution, run with the engine and judged by tests/validation/waves.py against
 the tolerances argued in the README from the full study (tests/bench/flume_study.sh).
     wave_checks.py ENGINE CHECK WORKDIR
-CHECK: analysis | flume
+CHECK: analysis | flume | focused
 Environment: SPH_MPIEXEC (default mpirun) runs the flume on 2 ranks.
 """
 import json
@@ -96,7 +96,72 @@ def flume(engine, work):
     return ok
 
 
-CHECKS = {"analysis": analysis, "flume": flume}
+FOCUSED_NOPLATE = os.path.join(ROOT, "engine", "cases", "focused_wave_2d_noplate.json")
+FOCUSED_PLATE = os.path.join(ROOT, "engine", "cases", "focused_wave_2d.json")
+# CI size: the shipped 0.05 m, to 15 s (the crest reaches the focus at 14 s) and, with the plate, to 16 s (the
+# pushes at the plate's tip and the crossings without the contact layer fall at 13.7-15.9 s).
+FOCUSED_CI_SETS = ["output.snapshot_interval=0"]
+
+
+def focused(engine, work):
+    """The focused group at the shipped 0.05 m, 2 ranks: without the plate, the crest and its time at the focus
+    against linear superposition (the case's accuracy_target); with it, no crossing, the incident group as
+    without the plate, and the plate's horizontal load against the linear standing-wave load on its draft."""
+    ok = True
+    out = os.path.join(work, "noplate")
+    rc = run_engine(engine, FOCUSED_NOPLATE, out, FOCUSED_CI_SETS + ["time.end=15"])
+    if not check(rc == 0, f"the focused group without the plate runs (exit {rc})"):
+        return False
+    case = json.load(open(FOCUSED_NOPLATE))
+    target = case["accuracy_target"]
+    r = waves.focused_report(out, gauge="eta_focus")
+    print(json.dumps(r, indent=1))
+    # 0.918 of linear at +0.015 s, measured 2026-12-25 (0.035 m: 1.035, 0.025 m: 1.054; second order: +10-13 %)
+    ok &= check(abs(r["crest_ratio"] - 1) <= target["focus_crest_err"],
+                f"crest at the focus {r['crest']:.4f} m = {r['crest_ratio']:.3f} x linear, within {target['focus_crest_err']}")
+    ok &= check(abs(r["time_err"]) <= target["focus_time_err"],
+                f"crest time {r['crest_time']:.3f} s, {r['time_err']:+.3f} s from linear, within {target['focus_time_err']} s")
+    r24 = waves.focused_report(out, gauge="eta_24")
+    ok &= check(abs(r24["crest_ratio"] - 1) <= 0.1, f"at 24 m {r24['crest_ratio']:.3f} x linear, within 0.1 (0.971)")
+    s = json.load(open(os.path.join(out, "summary.json")))
+    ok &= check(s["solid_crossings"] + s["wall_reflections"] == 0 and s["lost_particles"] == 0,
+                f"no crossing, reflection or lost particle ({s['solid_crossings']}, {s['wall_reflections']}, {s['lost_particles']})")
+
+    out = os.path.join(work, "plate")
+    rc = run_engine(engine, FOCUSED_PLATE, out, FOCUSED_CI_SETS + ["time.end=16"])
+    if not check(rc == 0, f"the plate scene runs (exit {rc})"):
+        return False
+    s = json.load(open(os.path.join(out, "summary.json")))
+    # issue 13's target: 9 crossings into the plate's tip at 13.7-15.4 s without the contact layer, 0 with it
+    ok &= check(s["solid_crossings"] == 0 and s["wall_reflections"] == 0,
+                f"no crossing into the plate or a wall ({s['solid_crossings']}, {s['wall_reflections']}; "
+                f"{s.get('contact_pushes')} contact pushes)")
+    r24p = waves.focused_report(out, gauge="eta_24")
+    # (0.0729 against 0.0697 m, +4.6 %: the group's long leading components come back from the plate within the
+    # crest's window at 24 m; the run without the plate has none of that)
+    ok &= check(abs(r24p["crest_ratio"] / r24["crest_ratio"] - 1) <= 0.1,
+                f"the incident crest at 24 m with the plate {r24p['crest']:.4f} m, within 10 % of without ({r24['crest']:.4f})")
+    # The load: the linear standing-wave pressure of a fully reflected crest 2A on the draft D (kD small),
+    # 2 rho g A D, bounds the load of a partly reflecting plate; its 50 ms mean peaks at 0.77 of it at 0.05 and
+    # 0.025 m (182 and 180 N/m), at the crest's arrival.
+    pc = json.load(open(FOCUSED_PLATE))
+    plate = next(x for x in pc["solids"] if x["name"] == "plate")
+    motion = next(x for x in pc["solids"] if x["name"] == "paddle")["motion"]
+    draft = motion["depth"] - min(v[1] for v in plate["vertices"])
+    f_ref = 2 * 1000.0 * 9.81 * motion["amplitude"] * draft
+    rp = waves.focused_report(out, gauge="eta_26885")
+    peak = rp["plate_fx_max_50ms"]
+    ok &= check(0.5 * f_ref <= peak <= 1.0 * f_ref,
+                f"plate_fx 50 ms peak {peak:.1f} N/m = {peak / f_ref:.2f} x 2 rho g A D ({f_ref:.0f} N/m), within 0.5-1.0")
+    gz = waves.load_gauges(os.path.join(out, "gauges.csv"))
+    import numpy as np
+    t_peak = float(gz["t"][int(np.nanargmax(gz["plate_fx"]))])
+    ok &= check(abs(t_peak - motion["focus_time"]) < 1.5,
+                f"the load's largest value at {t_peak:.2f} s, as the group passes (focus at {motion['focus_time']} s)")
+    return ok
+
+
+CHECKS = {"analysis": analysis, "flume": flume, "focused": focused}
 
 
 def main(argv):
