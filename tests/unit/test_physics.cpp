@@ -88,14 +88,15 @@ TEST(PairTerms, WallContactActsOnlyInsideItsLayer) {
 
 TEST(PairTerms, WallContactStopsWhatItsWorkCanStop) {
   // A particle running into a wall (at d = 0) with the engine's predictor-corrector and its
-  // acoustic dt (0.2 h / c0, h = 1.5 dx): below the layer's stopping speed c0 (d0 / (15 dx))^½ it
-  // stops before the wall and is given little back (the push acts only while it moves in); well
-  // above that speed it gets through. A particle put inside the layer at rest stays at rest.
+  // acoustic dt (0.2 h / c0, h = 1.5 dx). The spring's work alone stops it up to c0 (d0 / (15 dx))^½;
+  // with the dashpot it stops up to twice that, and leaves with a fraction of the speed it came with
+  // (the spring alone gave all of it back). Three times that speed gets through. A particle put
+  // inside the layer at rest leaves at no more than 0.05 c0 s. The push never pulls.
   const double c0 = 31.3, dx = 0.02, d0 = 0.1 * dx, dt = 0.2 * 1.5 * dx / c0;
   const double stop = c0 * std::sqrt(d0 / (15.0 * dx));
   auto run = [&](double x, double u, double& closest, double& out_speed) {
     closest = x;
-    for (int n = 0; n < 2000 && x < 0.5 * dx + 1e-12 && x > -dx; ++n) {
+    for (int n = 0; n < 20000 && x < 0.5 * dx + 1e-12 && x > -dx; ++n) {
       const double a0 = sph::terms::contact_push(x, u, d0, c0, dx);
       const double xh = x + 0.5 * dt * u, uh = u + 0.5 * dt * a0;
       const double ah = sph::terms::contact_push(xh, uh, d0, c0, dx);
@@ -106,19 +107,22 @@ TEST(PairTerms, WallContactStopsWhatItsWorkCanStop) {
     out_speed = u;
   };
   double closest = 0, out = 0;
-  run(0.5 * dx, -0.8 * stop, closest, out);
+  run(0.5 * dx, -0.8 * stop, closest, out);  // measured: leaves at 0.59 m/s, 29 % (8 % of the energy)
   EXPECT_GT(closest, 0.0) << "stopping speed " << stop << " m/s";
-  // It leaves with what the last push overshoots by (at most dt times the push, here 0.31 m/s, 15 %
-  // of the speed it came with, 2 % of its energy); a push by distance alone gave it all back.
-  EXPECT_GE(out, 0.0);
-  EXPECT_LT(out, 0.2 * 0.8 * stop) << "the layer gave back what it took";
+  EXPECT_GT(out, 0.0);
+  EXPECT_LT(out, 0.35 * 0.8 * stop) << "the layer gave back what it took";
   run(0.5 * dx, -2.0 * stop, closest, out);
+  EXPECT_GT(closest, 0.0) << "the dashpot stops twice the spring's stopping speed";
+  run(0.5 * dx, -3.0 * stop, closest, out);
   EXPECT_LT(closest, 0.0);
-  run(0.5 * d0, 0.0, closest, out);
-  EXPECT_EQ(out, 0.0);
-  EXPECT_EQ(closest, 0.5 * d0);
-  EXPECT_EQ(sph::terms::contact_push(0.5 * d0, 1e-3, d0, c0, dx), 0.0);
-  EXPECT_EQ(sph::terms::contact_push(0.5 * d0, -1e-3, d0, c0, dx), sph::terms::contact_accel(0.5 * d0, d0, c0, dx));
+  run(0.5 * d0, 0.0, closest, out);  // measured: 0.49 m/s
+  EXPECT_GT(out, 0.0);
+  EXPECT_LE(out, 0.05 * c0 * 0.5);
+  const double spring = sph::terms::contact_accel(0.5 * d0, d0, c0, dx);
+  EXPECT_LT(sph::terms::contact_push(0.5 * d0, 1e-3, d0, c0, dx), spring);
+  EXPECT_GT(sph::terms::contact_push(0.5 * d0, -1e-3, d0, c0, dx), spring);
+  EXPECT_EQ(sph::terms::contact_push(0.5 * d0, 100.0, d0, c0, dx), 0.0);
+  EXPECT_EQ(sph::terms::contact_push(d0, -100.0, d0, c0, dx), 0.0);
 }
 
 TEST(PairTerms, SignsAndSymmetry) {
