@@ -13,6 +13,8 @@ Writes, in tests/validation/results/:
     cheapest.md             each shipped case's accuracy_target and the cheapest run meeting it
     wall_profile.md         the dam breaks' right-wall pressure profile: the plateau at every wall
                             sensor (0.01H .. 0.4H), its vertical gradient, the run-up, the first impact
+--cases CASE[:H_dx:H_dx...][,...] runs the whole study (resolution, ablation, stability) for the named cases only
+(and only those levels where given) and keeps the other cases' records in accuracy_vs_cost.json.
 --update CASE:H_dx[,...] reruns just those resolution runs and replaces their records in
 accuracy_vs_cost.json, then redraws the chart and rewrites ablation.md, cheapest.md and wall_profile.md
 from the records (stability.md is kept). CASE:H_dx=RUN_DIR takes the record from a finished run of that
