@@ -464,7 +464,7 @@ def main():
         return
     records = [f.result() for f in resolution_runs(args) + ablation_runs(args)]
     path = os.path.join(RESULTS, "accuracy_vs_cost.json")
-    if args.cases is not None:  # keep the records this run did not redo, in their order
+    if args.cases is not None:  # keep the records this run did not redo; resolution first, by case and level
         redone = {(r["case"], r["study"], r["H_over_dx"] if r["study"] == "resolution" else r["label"]) for r in records}
         kept = [r for r in json.load(open(path))["runs"]
                 if (r["case"], r["study"], r["H_over_dx"] if r["study"] == "resolution" else r["label"]) not in redone]
