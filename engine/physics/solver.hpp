@@ -276,7 +276,8 @@ class Solver {
   void keep_inside_walls();
   // Wall contact (physics.wall_contact > 0): adds to each owned fluid particle's acceleration the
   // push off every tank wall and solid boundary nearer than the contact layer's depth
-  // (terms::contact_accel), and to each solid's force and torque the reaction; max_a2 grows with
+  // (terms::contact_push: a spring and a dashpot on the velocity relative to the wall), and to
+  // each solid's force and torque the reaction; max_a2 grows with
   // it, so dt follows the contact. Elementwise for the tank, exact sums for the solids: the same
   // bits for any rank or thread count.
   void contact_forces(double& max_a2);
