@@ -133,15 +133,20 @@ double Solver<D>::step() {
       const double lam = lambda_[i];
       if (lam < isolated_lambda) continue;
       double s[D];
-      double sn = 0, speed2 = 0;
+      double speed2 = 0;
       for (int a = 0; a < D; ++a) speed2 += u_[a][i] * u_[a][i];
       const double coef = shift_coef * std::sqrt(speed2);
-      for (int a = 0; a < D; ++a) {
-        s[a] = coef * shift_[a][q];
-        sn += s[a] * normal_[a][q];
+      for (int a = 0; a < D; ++a) s[a] = coef * shift_[a][q];
+      if (lam < surface_lambda || near_surface_[q]) {
+        // The normal's direction, -L_i Γ_i (the density-gradient pass), normalised here.
+        Eigen::Matrix<double, D, 1> n;
+        for (int a = 0; a < D; ++a) n(a) = normal_[a][q];
+        const double nn = n.norm();
+        if (nn > 0) n /= nn;
+        double sn = 0;
+        for (int a = 0; a < D; ++a) sn += s[a] * n(a);
+        for (int a = 0; a < D; ++a) s[a] -= sn * n(a);
       }
-      if (lam < surface_lambda || near_surface_[q])
-        for (int a = 0; a < D; ++a) s[a] -= sn * normal_[a][q];
       double s2 = 0;
       for (int a = 0; a < D; ++a) s2 += s[a] * s[a];
       const double scale = s2 > shift_max * shift_max ? shift_max / std::sqrt(s2) : 1.0;

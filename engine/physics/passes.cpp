@@ -30,31 +30,31 @@ namespace {
 
 template <int D>
 double min_eigenvalue(const Eigen::Matrix<double, D, D>& B) {
+  // λ only ever meets the thresholds of solver_internal.hpp (isolated 0.2, surface 0.75): where
+  // Gershgorin's bound min_a (B_aa - Σ_b≠a |B_ab|) already clears the surface threshold, as it
+  // does for the bulk, the bound is kept instead of λ, and every decision comes out the same, bit
+  // for bit; elsewhere the closed form (in 3D Eigen's computeDirect: the iterative solver cost 8 %
+  // of a 3D step, this one 7 %; in 2D the square root, which is off the bulk's path as well).
+  double bound = std::numeric_limits<double>::infinity();
+  for (int a = 0; a < D; ++a) {
+    double off = 0;
+    for (int b = 0; b < D; ++b)
+      if (b != a) off += std::abs(B(a, b));
+    bound = std::min(bound, B(a, a) - off);
+  }
+  if (bound >= surface_lambda) return bound;
   if constexpr (D == 2) {
     const double tr = B(0, 0) + B(1, 1);
     const double diff = B(0, 0) - B(1, 1);
     return 0.5 * tr - std::sqrt(0.25 * diff * diff + B(0, 1) * B(0, 1));
   } else {
-    // λ only ever meets the thresholds of solver_internal.hpp (isolated 0.2, surface 0.75): where
-    // Gershgorin's bound min_a (B_aa - Σ_b≠a |B_ab|) already clears the surface threshold, as it
-    // does for the bulk, the bound is kept instead of λ, and every decision comes out the same,
-    // bit for bit; elsewhere the closed form (Eigen's computeDirect; the iterative solver cost 8 %
-    // of a 3D step, this one 7 %).
-    double bound = std::numeric_limits<double>::infinity();
-    for (int a = 0; a < D; ++a) {
-      double off = 0;
-      for (int b = 0; b < D; ++b)
-        if (b != a) off += std::abs(B(a, b));
-      bound = std::min(bound, B(a, a) - off);
-    }
-    if (bound >= surface_lambda) return bound;
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, D, D>> es;
     es.computeDirect(B, Eigen::EigenvaluesOnly);
     return es.eigenvalues()(0);
   }
 }
 
-// λ_i, L_i <∇ρ>_i and the surface normal of one fluid particle from its sums: B (upper triangle),
+// λ_i, L_i <∇ρ>_i and the surface normal's direction (-L_i Γ_i) of one fluid particle from its sums: B (upper triangle),
 // G = Σ(ρj-ρi)∇W V and Γ = Σ∇W V, particle-major as the passes accumulate them.
 template <int D>
 void finish_gradient(const double* ai, double& lambda, double* grad, double* normal) {
@@ -77,9 +77,9 @@ void finish_gradient(const double* ai, double& lambda, double* grad, double* nor
     Nv(a) = ai[NB + D + a];
   }
   const Eigen::Matrix<double, D, 1> g = L * Gv;
-  Eigen::Matrix<double, D, 1> nrm = -(L * Nv);
-  const double nn = nrm.norm();
-  if (nn > 0) nrm /= nn;
+  // The normal's direction, not normalised: only the shifting of particles near the surface reads
+  // it, and normalises it there (a square root and a division off every other particle's path).
+  const Eigen::Matrix<double, D, 1> nrm = -(L * Nv);
   for (int a = 0; a < D; ++a) {
     grad[a] = g(a);
     normal[a] = nrm(a);
