@@ -16,7 +16,9 @@ double LoadBalance<D>::local_load(const Solver<D>& solver, const comm::Exchange<
                                   const std::string& measure, double sph_s, double cpu_s) const {
   if (measure == "time") return sph_s;
   if (measure == "cpu_time") return cpu_s;
-  return static_cast<double>(solver.fluid_index().size() + 2 * solver.ghost_index().size() + exchange.halo_count());
+  // The particle count: the owned fluid, twice the active ghosts (each is fitted at every stage;
+  // a wall ghost no fluid reaches costs nothing but its place in the sort), and the halo.
+  return static_cast<double>(solver.fluid_index().size() + 2 * solver.active_ghost_count() + exchange.halo_count());
 }
 
 template <int D>

@@ -170,6 +170,8 @@ class Solver {
   const std::vector<double>& mass() const { return mass_; }
   const std::vector<std::uint32_t>& fluid_index() const { return fluid_idx_; }
   const std::vector<std::uint32_t>& ghost_index() const { return ghost_idx_; }
+  // The ghosts that some owned fluid particle's support reaches (interpolated every stage).
+  std::size_t active_ghost_count() const { return ghost_active_.size(); }
   // λ: the smallest eigenvalue of B per particle (in 3D, where Gershgorin bounds it above 0.75, that bound).
   const std::vector<double>& lambda() const { return lambda_; }
   // The wall node of ghost particle i (sorted index).
