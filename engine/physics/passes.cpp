@@ -122,6 +122,7 @@ void Solver<D>::density_gradient_gather(const std::uint32_t* qs, std::size_t nq)
   for (std::size_t k = 0; k < nq; ++k) {
     const std::size_t q = qs ? qs[k] : k;
     const std::uint32_t i = FI[q];
+    const Kernel<D> Kq = K;  // this thread's own copy: its constants stay in registers over the list
     vd ai[NA];
     for (int c = 0; c < NA; ++c) ai[c] = lanes::splat(0);
     vd xi[D];
@@ -133,7 +134,7 @@ void Solver<D>::density_gradient_gather(const std::uint32_t* qs, std::size_t nq)
       const vd r2 = lanes::separation<D>(xi, X, jj, r);
       const vm in = valid & (r2 < s2);
       if (!lanes::any(in)) return;
-      const vd F = lanes::select(in, lanes::grad_factor(K, lanes::sqrt(r2)), lanes::splat(0));
+      const vd F = lanes::select(in, lanes::grad_factor(Kq, lanes::sqrt(r2)), lanes::splat(0));
       const vd V_j = lanes::gather(Vol, jj);
       const vd w = terms::renormalisation_weight(F, V_j);
       const vd drho = lanes::gather(R, jj) - rho_i;  // G_i += drho F V_j r_ij
@@ -207,6 +208,7 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
     const std::size_t q = qs ? qs[k] : k;
     const std::uint32_t i = FI[q];
     ExactSum* mine = Solids ? per_thread.data() + static_cast<std::size_t>(omp_get_thread_num()) * ns * (D + 1) : nullptr;
+    const Kernel<D> Kq = K;  // as in the gradient pass
     vd ai[NF];
     for (int c = 0; c < NF; ++c) ai[c] = lanes::splat(0);
     vm near = {0, 0, 0, 0};
@@ -223,7 +225,7 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
       const vm in = valid & (r2 < s2);
       if (!lanes::any(in)) return;
       const vd rr = lanes::sqrt(r2);
-      const vd F = lanes::select(in, lanes::grad_factor(K, rr), lanes::splat(0));
+      const vd F = lanes::select(in, lanes::grad_factor(Kq, rr), lanes::splat(0));
       const vd V_j = lanes::gather(Vol, jj);
       vd ur = lanes::splat(0);  // u_ij · r_ij
       for (int a = 0; a < D; ++a) ur += (ui[a] - lanes::gather(U[a], jj)) * r[a];
@@ -237,7 +239,7 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
       }
       vd cs = lanes::splat(0);
       if constexpr (Shift) {
-        const vd Wv = lanes::value(K, rr);
+        const vd Wv = lanes::value(Kq, rr);
         cs = terms::shifting(Wv, inv_W_dx, F, V_j);
         near |= in & (lanes::gather(Lam, jj) < surface_lambda);
       }
