@@ -82,9 +82,22 @@ template <class Block>
   }
 }
 
-// Kernel<D>::value and grad_factor, four at once (the same formulae; zero beyond the support).
-template <int D>
-inline vd value(const Kernel<D>& K, vd r) {
+// Kernel<D>::value and grad_factor, four at once (the same formulae; zero beyond the support),
+// with the kernel's constant factors multiplied once, in the formulae's order (the same bits), and
+// not at every block.
+struct KernelLanes {
+  KernelKind kind;
+  double inv_h, norm;
+  double grad_c;        // Wendland: -5 a_D / h²; cubic spline: a_D / h² (inner)
+  double grad_outer_c;  // cubic spline: -0.75 a_D / h (outer)
+  template <int D>
+  explicit KernelLanes(const Kernel<D>& K)
+      : kind(K.kind), inv_h(K.inv_h), norm(K.norm),
+        grad_c(K.kind == KernelKind::wendland_c2 ? -5.0 * K.norm * K.inv_h * K.inv_h : K.norm * K.inv_h * K.inv_h),
+        grad_outer_c(-0.75 * K.norm * K.inv_h) {}
+};
+
+inline vd value(const KernelLanes& K, vd r) {
   const vd q = r * K.inv_h;
   const vm inside = q < 2.0;
   if (K.kind == KernelKind::wendland_c2) {
@@ -98,17 +111,16 @@ inline vd value(const Kernel<D>& K, vd r) {
   return select(inside, select(q < 1.0, inner, outer), splat(0));
 }
 
-template <int D>
-inline vd grad_factor(const Kernel<D>& K, vd r) {
+inline vd grad_factor(const KernelLanes& K, vd r) {
   const vd q = r * K.inv_h;
   const vm inside = q < 2.0;
   if (K.kind == KernelKind::wendland_c2) {
     const vd t = 1.0 - 0.5 * q;
-    return select(inside, -5.0 * K.norm * K.inv_h * K.inv_h * t * t * t, splat(0));
+    return select(inside, K.grad_c * t * t * t, splat(0));
   }
   const vd t = 2.0 - q;
-  const vd outer = -0.75 * K.norm * K.inv_h * t * t / r;
-  const vd inner = K.norm * K.inv_h * K.inv_h * (-3.0 + 2.25 * q);
+  const vd outer = K.grad_outer_c * t * t / r;
+  const vd inner = K.grad_c * (-3.0 + 2.25 * q);
   return select(inside, select(q < 1.0, inner, outer), splat(0));
 }
 

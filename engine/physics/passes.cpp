@@ -122,7 +122,7 @@ void Solver<D>::density_gradient_gather(const std::uint32_t* qs, std::size_t nq)
   for (std::size_t k = 0; k < nq; ++k) {
     const std::size_t q = qs ? qs[k] : k;
     const std::uint32_t i = FI[q];
-    const Kernel<D> Kq = K;  // this thread's own copy: its constants stay in registers over the list
+    const lanes::KernelLanes Kq(K);  // this particle's own copy: its constants stay in registers
     vd ai[NA];
     for (int c = 0; c < NA; ++c) ai[c] = lanes::splat(0);
     vd xi[D];
@@ -208,7 +208,7 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
     const std::size_t q = qs ? qs[k] : k;
     const std::uint32_t i = FI[q];
     ExactSum* mine = Solids ? per_thread.data() + static_cast<std::size_t>(omp_get_thread_num()) * ns * (D + 1) : nullptr;
-    const Kernel<D> Kq = K;  // as in the gradient pass
+    const lanes::KernelLanes Kq(K);  // as in the gradient pass
     vd ai[NF];
     for (int c = 0; c < NF; ++c) ai[c] = lanes::splat(0);
     vm near = {0, 0, 0, 0};

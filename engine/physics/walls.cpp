@@ -125,6 +125,7 @@ NodeFit<D> Solver<D>::node_fit(std::size_t q, std::uint32_t g, const GhostNode<D
     X[a] = x_[a].data();
     U[a] = u_[a].data();
   }
+  const lanes::KernelLanes KL(K);
   using lanes::vd;
   using lanes::vm;
   // A = Σ w d dᵀ, F = Σ w d [ρ, u]ᵀ (one column per field), d = (1, (x_j - node)/h), summed
@@ -151,7 +152,7 @@ NodeFit<D> Solver<D>::node_fit(std::size_t q, std::uint32_t g, const GhostNode<D
     const vm in = valid & (r2 < s2);
     if (!lanes::any(in)) return;
     const vd rho_j = lanes::gather(Rho, jj);
-    const vd w = lanes::select(in, lanes::value(K, lanes::sqrt(r2)) * lanes::gather(M, jj) / rho_j, lanes::splat(0));
+    const vd w = lanes::select(in, lanes::value(KL, lanes::sqrt(r2)) * lanes::gather(M, jj) / rho_j, lanes::splat(0));
     vd f[E];
     f[0] = rho_j;
     for (int a = 0; a < D; ++a) f[a + 1] = lanes::gather(U[a], jj);
