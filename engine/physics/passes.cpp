@@ -54,8 +54,9 @@ double min_eigenvalue(const Eigen::Matrix<double, D, D>& B) {
   }
 }
 
-// λ_i, L_i <∇ρ>_i and the surface normal's direction (-L_i Γ_i) of one fluid particle from its sums: B (upper triangle),
-// G = Σ(ρj-ρi)∇W V and Γ = Σ∇W V, particle-major as the passes accumulate them.
+// λ_i, L_i <∇ρ>_i and the surface normal's direction (-L_i Γ_i) of one fluid particle from its
+// sums: B (upper triangle), G = Σ(ρj-ρi)∇W V and Γ = Σ∇W V, particle-major as the passes
+// accumulate them.
 template <int D>
 void finish_gradient(const double* ai, double& lambda, double* grad, double* normal) {
   using Mat = Eigen::Matrix<double, D, D>;

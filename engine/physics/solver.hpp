@@ -172,7 +172,7 @@ class Solver {
   const std::vector<std::uint32_t>& ghost_index() const { return ghost_idx_; }
   // The ghosts that some owned fluid particle's support reaches (interpolated every stage).
   std::size_t active_ghost_count() const { return ghost_active_.size(); }
-  // λ: the smallest eigenvalue of B per particle (in 3D, where Gershgorin bounds it above 0.75, that bound).
+  // λ: the smallest eigenvalue of B per particle (where Gershgorin bounds it above 0.75, that bound).
   const std::vector<double>& lambda() const { return lambda_; }
   // The wall node of ghost particle i (sorted index).
   const GhostNode<D>& ghost_node(std::size_t i) const { return ghosts_[static_cast<std::size_t>(ghost_ref_[i])]; }
@@ -334,7 +334,8 @@ class Solver {
 
   // per-stage work arrays (sorted storage)
   // grad_, lambda_: per local particle; x0_ .. shift_, rho0_, drho_, near_surface_: per owned fluid
-  // particle, by its position q in fluid_idx_ (see sort_particles).
+  // particle, by its position q in fluid_idx_ (see sort_particles). normal_: the surface normal's
+  // direction, -L Γ, not normalised (the shifting normalises it where it reads it).
   std::array<std::vector<double>, D> x0_, u0_, acc_, grad_, normal_, shift_;
   std::vector<double> rho0_, drho_, lambda_;
   std::vector<double> volume_;  // m/ρ of every local particle, per stage
