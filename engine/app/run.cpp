@@ -114,6 +114,9 @@ class Runner {
     // sets then reach past the adjacent subdomain, so no particle a rank needs is ever missed.
     if (ranks_ > 1) {
       exchange_.emplace(comm_, std::move(dec), solver_.halo_width(), solver_.lattice().cell);
+      // Ranks that share cores (oversubscribed, or threads beyond the cores): the communication
+      // layer's wall time no longer stands for its CPU time, so it reads the thread's clock.
+      exchange_->set_cpu_timing(comm::cores_shared(comm_, opt_.threads));
       solver_.attach(&*exchange_);
       balance_.start(solver_, *exchange_, restart_.has_value());
       // The next dt from the global maxima the interrupted run had reduced after its last step
@@ -235,7 +238,9 @@ class Runner {
   // One step, its agreement on stability and the next dt, and the balance check, timed.
   std::optional<Instability> timed_step(StepTimes& st, const Schedule& due) {
     const auto comm_wall = [&] { return exchange_ ? exchange_->comm_seconds() : 0.0; };
-    const double c0 = comm_wall();
+    const auto comm_cpu = [&] { return exchange_ ? exchange_->comm_cpu_seconds() : 0.0; };
+    const bool cpu_timed = exchange_ && exchange_->cpu_timing();
+    const double c0 = comm_wall(), cc0 = comm_cpu();
     const double w0 = comm::wall_seconds(), cpu0 = work_cpu_seconds(opt_.threads);
     st.dt = solver_.step();
     // Part of the step: its reduction also carries the next dt, and hides the next step's start
@@ -246,10 +251,12 @@ class Runner {
     const double wall_s = comm::wall_seconds() - w0;
     st.sph = wall_s - st.comm;
     // CPU time of the SPH work: without the CPU an MPI wait spends spinning, which would make
-    // the rank that waits most look the busiest to the cpu_time balancer (the comm layer's wall
-    // time stands for its CPU time; a rank descheduled while it waited could come out below
-    // zero, hence the floor).
-    st.cpu = std::max(0.0, work_cpu_seconds(opt_.threads) - cpu0 - st.comm);
+    // the rank that waits most look the busiest to the cpu_time balancer. The comm layer's wall
+    // time stands for its CPU time where each rank has its cores; where ranks share cores a wait
+    // yields or is descheduled, its wall time far exceeds its CPU time (the SPH CPU time came out
+    // 0 on 4 ranks on 2 cores), and the layer's own CPU time is taken. The floor: rounding.
+    const double comm_cpu_s = cpu_timed ? comm_cpu() - cc0 : st.comm;
+    st.cpu = std::max(0.0, work_cpu_seconds(opt_.threads) - cpu0 - comm_cpu_s);
     st.lb = bad ? 0.0 : balance_.check(solver_, exchange_ ? &*exchange_ : nullptr, st.sph, st.cpu);
     st.wall = wall_s + st.lb;
     return bad;

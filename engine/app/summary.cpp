@@ -64,6 +64,8 @@ io::json summary_json(MPI_Comm comm, const SummaryInputs<D>& in) {
   s["step_loop_time_s"] = loop_max;
   s["ranks"] = ranks;
   s["threads_per_rank"] = in.opt.threads;
+  // Whether the ranks shared cores (the SPH CPU times then come from the thread clocks).
+  s["cores_shared"] = in.exchange != nullptr && in.exchange->cpu_timing();
   s["neighbour_list_builds"] = solver.list_builds();
   s["steps_begun_early"] = solver.steps_begun_early();  // Solver::begin_next_step (ranks > 1)
   s["early_starts_dropped"] = solver.early_starts_dropped();

@@ -1,6 +1,7 @@
 #include "comm/collectives.hpp"
 
 #include <algorithm>
+#include <sched.h>
 #include <cstddef>
 
 namespace sph::comm {
@@ -24,6 +25,22 @@ int size_of(MPI_Comm comm) {
 void barrier(MPI_Comm comm) { MPI_Barrier(comm); }
 
 double wall_seconds() { return MPI_Wtime(); }
+
+bool cores_shared(MPI_Comm comm, int threads_per_rank) {
+  MPI_Comm node = MPI_COMM_NULL;
+  MPI_Comm_split_type(comm, MPI_COMM_TYPE_SHARED, 0, MPI_INFO_NULL, &node);
+  int local = 1;
+  MPI_Comm_size(node, &local);
+  cpu_set_t mask;
+  CPU_ZERO(&mask);
+  if (sched_getaffinity(0, sizeof mask, &mask) != 0) CPU_ZERO(&mask);
+  MPI_Allreduce(MPI_IN_PLACE, &mask, static_cast<int>(sizeof mask), MPI_BYTE, MPI_BOR, node);
+  MPI_Comm_free(&node);
+  const int cpus = CPU_COUNT(&mask);
+  int shared = cpus > 0 && local * threads_per_rank > cpus ? 1 : 0;
+  MPI_Allreduce(MPI_IN_PLACE, &shared, 1, MPI_INT, MPI_MAX, comm);
+  return shared != 0;
+}
 
 std::vector<double> all_gather(MPI_Comm comm, std::span<const double> mine) {
   std::vector<double> all(mine.size() * static_cast<std::size_t>(size_of(comm)));

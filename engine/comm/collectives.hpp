@@ -26,6 +26,9 @@ int rank_of(MPI_Comm comm);
 int size_of(MPI_Comm comm);
 void barrier(MPI_Comm comm);
 double wall_seconds();  // MPI_Wtime
+// Whether the ranks share cores on some node: the node's ranks times threads_per_rank exceed the
+// CPUs that its ranks may run on together (the union of their affinity masks). Collective.
+bool cores_shared(MPI_Comm comm, int threads_per_rank);
 
 // --- every rank gets the result ---
 // The values of every rank, rank after rank (`mine.size()` the same on every rank).

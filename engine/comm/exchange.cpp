@@ -1,5 +1,7 @@
 #include "comm/exchange.hpp"
 
+#include "core/cpu_time.hpp"
+
 #include <algorithm>
 #include <ctime>
 #include <cstdlib>
@@ -12,14 +14,19 @@ namespace {
 // Adds the wall time of a scope to the communication total and to one phase's. It stands for
 // the scope's CPU time too (comm_seconds): the MPI library polls while it waits, and reading the
 // thread's CPU clock is a system call (1.2 µs here) that twenty calls a step would pay for nothing.
+// Where ranks share cores that is no longer so (a waiting rank yields its core, or is descheduled
+// while it polls), and `cpu` (Exchange::set_cpu_timing) takes the scope's own CPU time as well.
 struct CommTimer {
   double& wall;
   double& phase;
+  double* cpu = nullptr;
   double t0 = MPI_Wtime();
+  double c0 = cpu ? thread_cpu_seconds() : 0.0;
   ~CommTimer() {
     const double w = MPI_Wtime() - t0;
     wall += w;
     phase += w;
+    if (cpu) *cpu += thread_cpu_seconds() - c0;
   }
 };
 }  // namespace
@@ -57,7 +64,7 @@ Exchange<D>::~Exchange() {
 
 template <int D>
 void Exchange<D>::number_imports(CommPlan& plan, std::uint32_t first_slot, int tag, int phase) {
-  CommTimer timer{comm_seconds_, phase_seconds_[phase]};
+  CommTimer timer{comm_seconds_, phase_seconds_[phase], cpu_timing_ ? &comm_cpu_seconds_ : nullptr};
   const std::size_t nn = plan.ranks.size();
   std::vector<std::uint64_t> out(nn), in(nn);
   std::vector<MPI_Request> req(2 * nn, MPI_REQUEST_NULL);
@@ -75,7 +82,7 @@ void Exchange<D>::number_imports(CommPlan& plan, std::uint32_t first_slot, int t
 
 template <int D>
 void Exchange<D>::post(const CommPlan& plan, const FieldSet& f, int tag, int phase, Transfer& t) {
-  CommTimer timer{comm_seconds_, phase_seconds_[phase]};
+  CommTimer timer{comm_seconds_, phase_seconds_[phase], cpu_timing_ ? &comm_cpu_seconds_ : nullptr};
   // The last sends of this transfer (the receives completed): their buffers are refilled below.
   if (!t.req.empty()) MPI_Waitall(static_cast<int>(t.req.size()), t.req.data(), MPI_STATUSES_IGNORE);
   const std::size_t nn = plan.ranks.size();
@@ -97,7 +104,7 @@ void Exchange<D>::post(const CommPlan& plan, const FieldSet& f, int tag, int pha
 
 template <int D>
 void Exchange<D>::complete(const CommPlan& plan, FieldSet& f, Transfer& t, bool keep_sends) {
-  CommTimer timer{comm_seconds_, phase_seconds_[t.phase]};
+  CommTimer timer{comm_seconds_, phase_seconds_[t.phase], cpu_timing_ ? &comm_cpu_seconds_ : nullptr};
   const std::size_t nn = plan.ranks.size();
   std::vector<MPI_Status> st(t.req.size());
   const std::size_t waits = keep_sends ? nn : t.req.size();
@@ -226,13 +233,13 @@ void Exchange<D>::end_gather(const CommPlan& plan, FieldSet& f) {
 
 template <int D>
 void Exchange<D>::max(double* v, int n) {
-  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce]};
+  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce], cpu_timing_ ? &comm_cpu_seconds_ : nullptr};
   MPI_Allreduce(MPI_IN_PLACE, v, n, MPI_DOUBLE, MPI_MAX, comm_);
 }
 
 template <int D>
 void Exchange<D>::begin_max(double* v, int n) {
-  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce]};
+  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce], cpu_timing_ ? &comm_cpu_seconds_ : nullptr};
   MPI_Iallreduce(MPI_IN_PLACE, v, n, MPI_DOUBLE, MPI_MAX, comm_, &max_request_);
   // Open MPI's non-blocking collectives send their first round at the first progress call, not
   // at the post: without this test a rank's contribution would leave only when it waits, and a
@@ -244,7 +251,7 @@ void Exchange<D>::begin_max(double* v, int n) {
 
 template <int D>
 void Exchange<D>::end_max() {
-  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce]};
+  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce], cpu_timing_ ? &comm_cpu_seconds_ : nullptr};
   MPI_Wait(&max_request_, MPI_STATUS_IGNORE);
 }
 
@@ -252,7 +259,7 @@ template <int D>
 void Exchange<D>::sum(std::vector<ExactSum>& v) {
   // Each ExactSum as its two 64-bit words, gathered from every rank and added in rank order
   // (integer addition: the order does not matter, the bits are the same everywhere).
-  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce]};
+  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce], cpu_timing_ ? &comm_cpu_seconds_ : nullptr};
   int size = 1;
   MPI_Comm_size(comm_, &size);
   const int n = static_cast<int>(v.size());

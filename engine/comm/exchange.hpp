@@ -62,8 +62,14 @@ class Exchange final : public Communicator<D> {
   const Decomposition<D>& decomposition() const { return dec_; }
   const std::vector<int>& neighbours() const { return nbrs_; }
   std::size_t halo_count() const { return halo_count_; }  // halo copies, fluid and ghost
-  // Wall time inside the communication layer, which is also its CPU time: an MPI wait polls.
+  // Wall time inside the communication layer, which is also its CPU time while an MPI wait polls
+  // on a core of its own.
   double comm_seconds() const { return comm_seconds_; }
+  // Where ranks share cores (comm::cores_shared): the layer's CPU time, read from the thread's
+  // clock at each of its scopes (comm_cpu_seconds), for the SPH CPU time the run reports.
+  void set_cpu_timing(bool on) { cpu_timing_ = on; }
+  bool cpu_timing() const { return cpu_timing_; }
+  double comm_cpu_seconds() const { return comm_cpu_seconds_; }
   // Where the communication wall time went: migration, halo rebuild, the refresh of each field
   // group, and the reductions. Mostly waiting for a slower neighbour on a shared-memory node.
   enum Phase : int { phase_migrate = 0, phase_halo, phase_state, phase_gradient, phase_reduce, n_phases };
@@ -112,6 +118,8 @@ class Exchange final : public Communicator<D> {
   Transfer* in_flight_ = nullptr;
   MPI_Request max_request_ = MPI_REQUEST_NULL;  // begin_max .. end_max
   double comm_seconds_ = 0;
+  bool cpu_timing_ = false;
+  double comm_cpu_seconds_ = 0;
   std::array<double, n_phases> phase_seconds_{};
   bool initial_ = true;
   bool moved_ = false;                  // boundaries moved since the last redistribute

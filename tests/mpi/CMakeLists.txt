@@ -110,6 +110,12 @@ add_test(NAME mpi_lb_initial_stops_np2
          COMMAND bash -c "out=$(mktemp -d) && ${SPH_MPIRUN_STR} -np 2 $<TARGET_FILE:sph-engine> run ${SPH_CASES}/dam_break_2d.json --out $out --quiet --set time.end=0.002 --set output.snapshot_interval=0 --set load_balance.measure=particles --set load_balance.initial=true --set load_balance.tolerance=0 && python3 ${CMAKE_CURRENT_SOURCE_DIR}/lb_initial.py $out/summary.json")
 set_tests_properties(mpi_lb_initial_stops_np2 PROPERTIES LABELS mpi TIMEOUT 120)
 
+# The SPH CPU time where ranks share cores (tests/mpi/sph_cpu.py): 4 ranks on this machine's 2
+# cores, against 1 rank.
+add_test(NAME mpi_sph_cpu_shared_cores_np4
+         COMMAND bash -c "out=$(mktemp -d) && $<TARGET_FILE:sph-engine> run ${SPH_CASES}/still_water_2d.json --out $out/1 --quiet --set time.end=0.2 --set output.snapshot_interval=0 && ${SPH_MPIRUN_STR} -np 4 $<TARGET_FILE:sph-engine> run ${SPH_CASES}/still_water_2d.json --out $out/4 --quiet --set time.end=0.2 --set output.snapshot_interval=0 --set decomposition.grid=[2,2] && python3 ${CMAKE_CURRENT_SOURCE_DIR}/sph_cpu.py $out/1/summary.json $out/4/summary.json")
+set_tests_properties(mpi_sph_cpu_shared_cores_np4 PROPERTIES LABELS mpi TIMEOUT 150)
+
 # Checkpoint and restart (tests/mpi/restart.sh): a run with checkpoints is killed (SIGKILL of a
 # rank at a step, or inside a checkpoint write), restarted with --restart, and must end bitwise
 # identical to the uninterrupted 1-rank run, at the same and at other rank counts.
