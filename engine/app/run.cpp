@@ -239,7 +239,6 @@ class Runner {
   std::optional<Instability> timed_step(StepTimes& st, const Schedule& due) {
     const auto comm_wall = [&] { return exchange_ ? exchange_->comm_seconds() : 0.0; };
     const auto comm_cpu = [&] { return exchange_ ? exchange_->comm_cpu_seconds() : 0.0; };
-    const bool cpu_timed = exchange_ && exchange_->cpu_timing();
     const double c0 = comm_wall(), cc0 = comm_cpu();
     const double w0 = comm::wall_seconds(), cpu0 = work_cpu_seconds(opt_.threads);
     st.dt = solver_.step();
@@ -251,12 +250,10 @@ class Runner {
     const double wall_s = comm::wall_seconds() - w0;
     st.sph = wall_s - st.comm;
     // CPU time of the SPH work: without the CPU an MPI wait spends spinning, which would make
-    // the rank that waits most look the busiest to the cpu_time balancer. The comm layer's wall
-    // time stands for its CPU time where each rank has its cores; where ranks share cores a wait
-    // yields or is descheduled, its wall time far exceeds its CPU time (the SPH CPU time came out
-    // 0 on 4 ranks on 2 cores), and the layer's own CPU time is taken. The floor: rounding.
-    const double comm_cpu_s = cpu_timed ? comm_cpu() - cc0 : st.comm;
-    st.cpu = std::max(0.0, work_cpu_seconds(opt_.threads) - cpu0 - comm_cpu_s);
+    // the rank that waits most look the busiest to the cpu_time balancer (Exchange::comm_cpu_seconds:
+    // its wall time where each rank has its cores, its thread clock where ranks share them, since
+    // there a wait's wall time far exceeds its CPU time). The floor: rounding.
+    st.cpu = std::max(0.0, work_cpu_seconds(opt_.threads) - cpu0 - (comm_cpu() - cc0));
     st.lb = bad ? 0.0 : balance_.check(solver_, exchange_ ? &*exchange_ : nullptr, st.sph, st.cpu);
     st.wall = wall_s + st.lb;
     return bad;

@@ -1,8 +1,9 @@
 #include "comm/collectives.hpp"
 
 #include <algorithm>
-#include <sched.h>
 #include <cstddef>
+
+#include <sched.h>
 
 namespace sph::comm {
 

@@ -1,12 +1,12 @@
 #include "comm/exchange.hpp"
 
-#include "core/cpu_time.hpp"
-
 #include <algorithm>
 #include <ctime>
 #include <cstdlib>
 #include <sstream>
 #include <stdexcept>
+
+#include "core/cpu_time.hpp"
 
 namespace sph::comm {
 
@@ -64,7 +64,7 @@ Exchange<D>::~Exchange() {
 
 template <int D>
 void Exchange<D>::number_imports(CommPlan& plan, std::uint32_t first_slot, int tag, int phase) {
-  CommTimer timer{comm_seconds_, phase_seconds_[phase], cpu_timing_ ? &comm_cpu_seconds_ : nullptr};
+  CommTimer timer{comm_seconds_, phase_seconds_[phase], cpu_sink()};
   const std::size_t nn = plan.ranks.size();
   std::vector<std::uint64_t> out(nn), in(nn);
   std::vector<MPI_Request> req(2 * nn, MPI_REQUEST_NULL);
@@ -82,7 +82,7 @@ void Exchange<D>::number_imports(CommPlan& plan, std::uint32_t first_slot, int t
 
 template <int D>
 void Exchange<D>::post(const CommPlan& plan, const FieldSet& f, int tag, int phase, Transfer& t) {
-  CommTimer timer{comm_seconds_, phase_seconds_[phase], cpu_timing_ ? &comm_cpu_seconds_ : nullptr};
+  CommTimer timer{comm_seconds_, phase_seconds_[phase], cpu_sink()};
   // The last sends of this transfer (the receives completed): their buffers are refilled below.
   if (!t.req.empty()) MPI_Waitall(static_cast<int>(t.req.size()), t.req.data(), MPI_STATUSES_IGNORE);
   const std::size_t nn = plan.ranks.size();
@@ -104,7 +104,7 @@ void Exchange<D>::post(const CommPlan& plan, const FieldSet& f, int tag, int pha
 
 template <int D>
 void Exchange<D>::complete(const CommPlan& plan, FieldSet& f, Transfer& t, bool keep_sends) {
-  CommTimer timer{comm_seconds_, phase_seconds_[t.phase], cpu_timing_ ? &comm_cpu_seconds_ : nullptr};
+  CommTimer timer{comm_seconds_, phase_seconds_[t.phase], cpu_sink()};
   const std::size_t nn = plan.ranks.size();
   std::vector<MPI_Status> st(t.req.size());
   const std::size_t waits = keep_sends ? nn : t.req.size();
@@ -233,13 +233,13 @@ void Exchange<D>::end_gather(const CommPlan& plan, FieldSet& f) {
 
 template <int D>
 void Exchange<D>::max(double* v, int n) {
-  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce], cpu_timing_ ? &comm_cpu_seconds_ : nullptr};
+  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce], cpu_sink()};
   MPI_Allreduce(MPI_IN_PLACE, v, n, MPI_DOUBLE, MPI_MAX, comm_);
 }
 
 template <int D>
 void Exchange<D>::begin_max(double* v, int n) {
-  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce], cpu_timing_ ? &comm_cpu_seconds_ : nullptr};
+  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce], cpu_sink()};
   MPI_Iallreduce(MPI_IN_PLACE, v, n, MPI_DOUBLE, MPI_MAX, comm_, &max_request_);
   // Open MPI's non-blocking collectives send their first round at the first progress call, not
   // at the post: without this test a rank's contribution would leave only when it waits, and a
@@ -251,7 +251,7 @@ void Exchange<D>::begin_max(double* v, int n) {
 
 template <int D>
 void Exchange<D>::end_max() {
-  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce], cpu_timing_ ? &comm_cpu_seconds_ : nullptr};
+  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce], cpu_sink()};
   MPI_Wait(&max_request_, MPI_STATUS_IGNORE);
 }
 
@@ -259,7 +259,7 @@ template <int D>
 void Exchange<D>::sum(std::vector<ExactSum>& v) {
   // Each ExactSum as its two 64-bit words, gathered from every rank and added in rank order
   // (integer addition: the order does not matter, the bits are the same everywhere).
-  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce], cpu_timing_ ? &comm_cpu_seconds_ : nullptr};
+  CommTimer timer{comm_seconds_, phase_seconds_[phase_reduce], cpu_sink()};
   int size = 1;
   MPI_Comm_size(comm_, &size);
   const int n = static_cast<int>(v.size());

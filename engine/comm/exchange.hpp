@@ -65,11 +65,12 @@ class Exchange final : public Communicator<D> {
   // Wall time inside the communication layer, which is also its CPU time while an MPI wait polls
   // on a core of its own.
   double comm_seconds() const { return comm_seconds_; }
-  // Where ranks share cores (comm::cores_shared): the layer's CPU time, read from the thread's
-  // clock at each of its scopes (comm_cpu_seconds), for the SPH CPU time the run reports.
+  // The layer's CPU time, for the SPH CPU time the run reports: its wall time, unless ranks share
+  // cores (set_cpu_timing(comm::cores_shared(...))), where a wait yields or is descheduled and the
+  // thread's clock is read at each of the layer's scopes instead.
   void set_cpu_timing(bool on) { cpu_timing_ = on; }
   bool cpu_timing() const { return cpu_timing_; }
-  double comm_cpu_seconds() const { return comm_cpu_seconds_; }
+  double comm_cpu_seconds() const { return cpu_timing_ ? comm_cpu_seconds_ : comm_seconds_; }
   // Where the communication wall time went: migration, halo rebuild, the refresh of each field
   // group, and the reductions. Mostly waiting for a slower neighbour on a shared-memory node.
   enum Phase : int { phase_migrate = 0, phase_halo, phase_state, phase_gradient, phase_reduce, n_phases };
@@ -83,6 +84,8 @@ class Exchange final : public Communicator<D> {
   // A plan from its export ids: the import counts are exchanged with plan.ranks (one round of
   // messages), and the import slots numbered from first_slot on, neighbour by neighbour.
   void number_imports(CommPlan& plan, std::uint32_t first_slot, int tag, int phase);
+  // Where a scope's CPU time goes (the timers of exchange.cpp): nowhere unless cpu_timing_.
+  double* cpu_sink() { return cpu_timing_ ? &comm_cpu_seconds_ : nullptr; }
   static int gather_phase(int group) {
     return group == Solver<D>::group_state      ? phase_state
            : group == Solver<D>::group_gradient ? phase_gradient
