@@ -200,19 +200,38 @@ struct Answer {
   std::string raw;
 };
 
-Answer http_exchange(int port, const std::string& request) {
-  Answer a;
+// libFuzzer's timeout timer delivers SIGALRM to this process without SA_RESTART, so any
+// blocking call here can return EINTR. A connect() so interrupted goes on in the background
+// (retrying it answers EALREADY): wait until the socket is writable and read its outcome.
+int connect_loopback(int port) {
   const int fd = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
   FUZZ_CHECK(fd >= 0, std::strerror(errno));
   sockaddr_in addr{};
   addr.sin_family = AF_INET;
   addr.sin_port = htons(static_cast<std::uint16_t>(port));
   addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  FUZZ_CHECK(::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) == 0, std::strerror(errno));
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) == 0) return fd;
+  FUZZ_CHECK(errno == EINTR, std::string("connect: ") + std::strerror(errno));
+  pollfd p{fd, POLLOUT, 0};
+  int r;
+  while ((r = ::poll(&p, 1, 20000)) < 0 && errno == EINTR) {
+  }
+  FUZZ_CHECK(r == 1, "connect: not connected in 20 s after an interrupted connect()");
+  int err = 0;
+  socklen_t len = sizeof err;
+  FUZZ_CHECK(::getsockopt(fd, SOL_SOCKET, SO_ERROR, &err, &len) == 0 && err == 0,
+             std::string("connect: ") + std::strerror(err));
+  return fd;
+}
+
+Answer http_exchange(int port, const std::string& request) {
+  Answer a;
+  const int fd = connect_loopback(port);
   // The server may answer (and close) before it has read everything: ignore EPIPE/ECONNRESET.
   std::size_t sent = 0;
   while (sent < request.size()) {
     const ssize_t n = ::send(fd, request.data() + sent, request.size() - sent, MSG_NOSIGNAL);
+    if (n < 0 && errno == EINTR) continue;
     if (n <= 0) break;
     sent += static_cast<std::size_t>(n);
   }
@@ -226,7 +245,9 @@ Answer http_exchange(int port, const std::string& request) {
     const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(until - Clock::now()).count();
     if (left <= 0) break;
     pollfd p{fd, POLLIN, 0};
-    if (::poll(&p, 1, static_cast<int>(std::min<long long>(left, 5000))) <= 0) break;
+    const int ready = ::poll(&p, 1, static_cast<int>(std::min<long long>(left, 5000)));
+    if (ready < 0 && errno == EINTR) continue;
+    if (ready <= 0) break;
     const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
     if (n < 0 && errno == EINTR) continue;
     if (n <= 0) {
