@@ -16,6 +16,14 @@ divided by 0.2 m to compare with the 2D run's force per metre. Metrics (t after 
   noise, noise_rel    RMS of the force about its running mean over [2, 25] ms, N/m, and over the peak
   f_rms_err           RMS over the reference times in [2.5, 25] ms of (running mean - F_meas/0.2)/peak_meas
   v_rms_err           RMS over the reference times of v_run - v_meas (m/s)
+  impulse_20ms, impulse_20ms_meas, impulse_20ms_bem
+                      the force's integral over [0, 20] ms (N s/m): the run's, the measured section's
+                      and the paper's 2D nonlinear BEM solution's (F_nonlin_bem / 0.2 m)
+  impulse_bins        the same three over [0, 5], [5, 10], [10, 15] and [15, 20] ms
+  v20_implied         v(20 ms) that each impulse gives the run's mass, v0 + g t - I / m: the run's, the
+                      measured section's, the BEM's as read, and the BEM's with its own deceleration
+                      (its force scaled by (v / v_meas)^2, slamming force going as V^2, iterated), and
+                      the impulse the measured velocity drop needs ("needed_impulse")
 
 Usage: wedge.py RUN_DIR [--json OUT.json]; prints the metrics as JSON. Needs python3-numpy: run
 with /usr/bin/python3.
@@ -38,11 +46,43 @@ def read_csv(path):
     return np.genfromtxt(lines, delimiter=",", names=True)
 
 
-def reference():
+def reference(bem=False):
     ref = os.path.join(SHARED, "reference")
     f = read_csv(os.path.join(ref, "wedge_zhao1996_force_byeye.csv"))
     v = read_csv(os.path.join(ref, "wedge_zhao1996_velocity_byeye.csv"))
+    if bem:
+        return f["t_s"], f["F_nonlin_bem_N"] / SECTION
     return f["t_s"], f["F_meas_N"] / SECTION, v["t_s"], v["V_meas_m_s"]
+
+
+def integral(t, y, a, b):
+    """The trapezoidal integral of y(t) over [a, b] (b within the samples)."""
+    m = (t > a) & (t < b)
+    tt = np.concatenate([[a], t[m], [b]])
+    return float(np.trapz(np.interp(tt, t, y), tt))
+
+
+def impulses(t, f, mass, v0, g=9.81, until=0.02):
+    """The run's, the measured section's and the 2D BEM's impulses over [0, until] and in 5 ms bins,
+    and the v(until) each implies for this mass (the consistency of force and velocity)."""
+    tf, ff, tv, vv = reference()
+    tb, fb = reference(bem=True)
+    edges = np.arange(0.0, until + 1e-12, 0.005)
+    bins = {name: [integral(tt, yy, a, b) for a, b in zip(edges[:-1], edges[1:])]
+            for name, tt, yy in (("run", t, f), ("meas", tf, ff), ("bem", tb, fb))}
+    total = {name: sum(v) for name, v in bins.items()}
+    # The BEM was driven by the measured velocity; with its own deceleration its force would scale
+    # as (v / v_meas)^2: iterate v(t) = v0 + g t - ∫F/m to a fixed point.
+    vm = np.interp(tb, tv, vv)
+    vb = np.full_like(tb, v0)
+    for _ in range(60):
+        fs = fb * (vb / vm) ** 2
+        cum = np.concatenate([[0.0], np.cumsum(0.5 * (fs[1:] + fs[:-1]) * np.diff(tb))])
+        vb = v0 + g * tb - cum / mass
+    implied = {name: v0 + g * until - total[name] / mass for name in total}
+    implied["bem_self_decelerated"] = float(np.interp(until, tb, vb))
+    implied["needed_impulse"] = (v0 + g * until - float(np.interp(until, tv, vv))) * mass
+    return total, bins, implied
 
 
 def running_mean(t, y, window):
@@ -83,10 +123,14 @@ def metrics(run_dir, body="wedge", window=WINDOW):
     for solid in s.get("resolved_case", {}).get("solids", []):
         if solid["name"] == body:
             mass = solid["motion"]["mass"]
-            m20 = t <= 0.02
-            out["impulse_20ms"] = float(np.trapz(f[m20], t[m20]))
-            tr = tf <= 0.02
-            out["impulse_20ms_meas"] = float(np.trapz(ff[tr], tf[tr]))
+            v0 = -solid["motion"]["velocity"][1]
+            if t[-1] >= 0.02:
+                total, bins, implied = impulses(t, f, mass, v0)
+                out["impulse_20ms"] = total["run"]
+                out["impulse_20ms_meas"] = total["meas"]
+                out["impulse_20ms_bem"] = total["bem"]
+                out["impulse_bins"] = bins
+                out["v20_implied"] = implied
             out["mass"] = mass
     for key in ("solid_crossings", "solid_shift_reverts", "body_wall_contacts", "steps", "n_fluid",
                 "core_us_per_particle_step", "step_loop_time_s", "ranks"):

@@ -6,7 +6,9 @@ resolution meets, against the measured data:
   of 14.5 ms (measured: -1.4 %, -0.8 ms);
   the drop after flow separation at the knuckles: at 22.5 ms the force is at most 0.65 of its peak
   (measured 0.56; the experiment 0.45);
-  no body at a tank wall, no NaN (the run completes), at most 2 crossings (measured 2, after 23.5 ms).
+  no body at a tank wall, no NaN (the run completes), at most 2 crossings (measured 2, after 23.5 ms);
+  the impulse over [5, 15] ms within 10 % of the measured section's (measured -1.9 %), and over
+  [0, 20] ms between the measured section's (347 N s/m) and the paper's 2D BEM's (421; ours 371).
 Not asserted, because it is missed (README): v(0.02 s) within 0.1 m/s of 5.02 (measured 4.81).
 It is printed, with a bound that catches a regression (0.3 m/s).
 Usage: wedge_checks.py ENGINE OUT_DIR. Environment: SPH_MPIEXEC (default mpirun).
@@ -51,6 +53,13 @@ def main(argv):
     ok &= check(m["drop"] is not None and m["drop"] <= 0.65, f"force at 22.5 ms / peak = {m['drop']:.3f} <= 0.65")
     ok &= check(m.get("body_wall_contacts") == 0, "the wedge never reached a tank wall")
     ok &= check(m.get("solid_crossings", 99) <= 2, f"solid crossings {m.get('solid_crossings')} <= 2")
+    b = m["impulse_bins"]
+    i_run, i_meas = b["run"][1] + b["run"][2], b["meas"][1] + b["meas"][2]
+    ok &= check(abs(i_run / i_meas - 1) <= 0.10,
+                f"impulse over [5, 15] ms {i_run:.1f} N s/m within 10 % of the measured section's {i_meas:.1f}")
+    ok &= check(m["impulse_20ms_meas"] <= m["impulse_20ms"] <= m["impulse_20ms_bem"],
+                f"impulse over [0, 20] ms {m['impulse_20ms']:.0f} N s/m between the measured section's "
+                f"{m['impulse_20ms_meas']:.0f} and the 2D BEM's {m['impulse_20ms_bem']:.0f}")
     ok &= check(abs(m["v20_err"]) <= 0.3,
                 f"v(0.02 s) = {m['v20']:.3f} m/s (measured 5.02; the 0.1 m/s target is missed, README) within 0.3")
     return 0 if ok else 1
