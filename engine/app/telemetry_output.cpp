@@ -1,8 +1,11 @@
 #include "app/telemetry_output.hpp"
 
 #include <algorithm>
-#include <iomanip>
-#include <sstream>
+#include <array>
+#include <charconv>
+#include <cstring>
+#include <string>
+#include <string_view>
 
 namespace sph {
 
@@ -16,36 +19,95 @@ void TelemetryOutput<D>::open(const std::filesystem::path& out, bool append) {
   file_.open(out / "telemetry.ndjson", std::ios::out | (append ? std::ios::app : std::ios::trunc));
 }
 
+namespace {
+
+// Text into a fixed buffer: numbers as printf's %.9g writes them (std::to_chars, general, 9
+// digits: what an ostream with setprecision(9) writes, with no locale and no allocation).
+struct TextOut {
+  char* p;
+  char* end;
+  void text(std::string_view s) {
+    const std::size_t n = std::min(s.size(), static_cast<std::size_t>(end - p));
+    std::memcpy(p, s.data(), n);
+    p += n;
+  }
+  void number(double v) { p = std::to_chars(p, end, v, std::chars_format::general, 9).ptr; }
+  void integer(long long v) { p = std::to_chars(p, end, v).ptr; }
+};
+
+}  // namespace
+
+template <int D>
+void write_rank_record(const RankRecord<D>& r, char* slot) {
+  std::memset(slot, 0, rank_record_slot<D>);
+  TextOut o{slot, slot + rank_record_slot<D> - 1};  // the last byte stays NUL
+  o.text("{\"rank\":");
+  o.integer(r.rank);
+  o.text(",\"sph_time\":");
+  o.number(r.sph);
+  o.text(",\"sph_cpu\":");
+  o.number(r.cpu);
+  o.text(",\"comm_time\":");
+  o.number(r.comm);
+  o.text(",\"lb_time\":");
+  o.number(r.lb);
+  o.text(",\"n_fluid\":");
+  o.integer(r.n_fluid);
+  o.text(",\"n_wall\":");
+  o.integer(r.n_wall);
+  o.text(",\"n_interp\":");
+  o.integer(r.n_interp);
+  o.text(",\"n_halo\":");
+  o.integer(r.n_halo);
+  o.text(",\"bounds\":{\"min\":[");
+  for (int a = 0; a < D; ++a) {
+    if (a) o.text(",");
+    o.number(r.lo[a]);
+  }
+  o.text("],\"max\":[");
+  for (int a = 0; a < D; ++a) {
+    if (a) o.text(",");
+    o.number(r.hi[a]);
+  }
+  o.text("]},\"threads\":");
+  o.integer(r.threads);
+  o.text("}");
+}
+
 template <int D>
 void TelemetryOutput<D>::record(const Solver<D>& solver, const comm::Exchange<D>* exchange, const StepTimes& t) {
   const double t0 = comm::wall_seconds();
   step_cpu_.push_back(t.cpu);
   if (solver.steps() % cfg_.telemetry_interval == 0) {
-    auto& b = fill_;
-    const std::size_t at = b.send.size();
-    b.send.resize(at + kRecord);
-    double* rec = &b.send[at];
-    rec[0] = t.sph;
-    rec[1] = t.cpu;
-    rec[2] = t.comm;
-    rec[3] = t.lb;
-    rec[4] = static_cast<double>(solver.fluid_index().size());
-    rec[5] = static_cast<double>(solver.ghost_index().size());
-    rec[6] = rec[5];
-    rec[7] = exchange ? static_cast<double>(exchange->halo_count()) : 0.0;
+    // This rank's record as the text of its entry in the line's "ranks", written here, so that
+    // rank 0 only joins P texts per line instead of formatting P records (at 1,920 ranks that
+    // was 2.4 ms of every step on rank 0, which every other rank then waited for).
+    RankRecord<D> r;
+    r.rank = rank_;
+    r.sph = t.sph;
+    r.cpu = t.cpu;
+    r.comm = t.comm;
+    r.lb = t.lb;
+    r.n_fluid = static_cast<long>(solver.fluid_index().size());
+    r.n_wall = r.n_interp = static_cast<long>(solver.ghost_index().size());
+    r.n_halo = exchange ? static_cast<long>(exchange->halo_count()) : 0;
     if (exchange) {
       const auto box = exchange->decomposition().box(rank_);
-      std::copy(box.lo.begin(), box.lo.end(), rec + 8);
-      std::copy(box.hi.begin(), box.hi.end(), rec + 8 + D);
+      std::copy(box.lo.begin(), box.lo.end(), r.lo.begin());
+      std::copy(box.hi.begin(), box.hi.end(), r.hi.begin());
     } else {
       for (int a = 0; a < D; ++a) {
-        rec[8 + a] = solver.lattice_lo(a);
-        rec[8 + D + a] = solver.lattice_hi(a);
+        r.lo[a] = solver.lattice_lo(a);
+        r.hi[a] = solver.lattice_hi(a);
       }
     }
-    rec[8 + 2 * D] = threads_;
+    r.threads = threads_;
+    auto& b = fill_;
+    const std::size_t at = b.send.size();
+    b.send.resize(at + kSlot);
+    write_rank_record(r, &b.send[at]);
     if (rank_ == 0) b.meta.insert(b.meta.end(), {static_cast<double>(solver.steps()), solver.time(), t.dt, t.wall});
-    if (b.send.size() == static_cast<std::size_t>(kBatch * kRecord)) flush(false);
+    if (b.send.size() == kBatch * kSlot) flush(false);
   }
   seconds_ += comm::wall_seconds() - t0;
 }
@@ -55,26 +117,33 @@ void TelemetryOutput<D>::write(Batch& b) {
   b.gather.wait();
   if (rank_ != 0 || b.meta.empty()) return;
   const std::size_t n = b.meta.size() / 4;
-  std::ostringstream o;
-  o << std::setprecision(9);
+  std::string out;
+  out.reserve(n * (96 + static_cast<std::size_t>(ranks_) * (kSlot / 2)));
+  char buf[32];
+  auto number = [&](double v, bool integer) {
+    const auto r = integer ? std::to_chars(buf, buf + sizeof buf, static_cast<long long>(v))
+                           : std::to_chars(buf, buf + sizeof buf, v, std::chars_format::general, 9);
+    out.append(buf, r.ptr);
+  };
   for (std::size_t k = 0; k < n; ++k) {
     const double* m = &b.meta[4 * k];
-    o << "{\"step\":" << static_cast<long long>(m[0]) << ",\"t\":" << m[1] << ",\"dt\":" << m[2]
-      << ",\"wall_time\":" << m[3] << ",\"ranks\":[";
+    out += "{\"step\":";
+    number(m[0], true);
+    out += ",\"t\":";
+    number(m[1], false);
+    out += ",\"dt\":";
+    number(m[2], false);
+    out += ",\"wall_time\":";
+    number(m[3], false);
+    out += ",\"ranks\":[";
     for (int r = 0; r < ranks_; ++r) {
-      const double* v = &b.recv[(static_cast<std::size_t>(r) * n + k) * kRecord];
-      o << (r ? "," : "") << "{\"rank\":" << r << ",\"sph_time\":" << v[0] << ",\"sph_cpu\":" << v[1]
-        << ",\"comm_time\":" << v[2] << ",\"lb_time\":" << v[3] << ",\"n_fluid\":" << static_cast<long>(v[4])
-        << ",\"n_wall\":" << static_cast<long>(v[5]) << ",\"n_interp\":" << static_cast<long>(v[6])
-        << ",\"n_halo\":" << static_cast<long>(v[7]) << ",\"bounds\":{\"min\":[";
-      for (int a = 0; a < D; ++a) o << (a ? "," : "") << v[8 + a];
-      o << "],\"max\":[";
-      for (int a = 0; a < D; ++a) o << (a ? "," : "") << v[8 + D + a];
-      o << "]},\"threads\":" << static_cast<long>(v[8 + 2 * D]) << "}";
+      const char* v = &b.recv[(static_cast<std::size_t>(r) * n + k) * kSlot];
+      if (r) out += ',';
+      out.append(v, ::strnlen(v, kSlot));
     }
-    o << "]}\n";
+    out += "]}\n";
   }
-  file_ << o.str();
+  file_ << out;
   file_.flush();  // whole lines only: the service reads the file while the run goes on
   errors_.note_stream(file_, "telemetry.ndjson");
 }
@@ -105,6 +174,8 @@ double TelemetryOutput<D>::critical_path() {
   return sum;
 }
 
+template void write_rank_record<2>(const RankRecord<2>&, char*);
+template void write_rank_record<3>(const RankRecord<3>&, char*);
 template class TelemetryOutput<2>;
 template class TelemetryOutput<3>;
 

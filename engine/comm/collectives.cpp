@@ -165,9 +165,9 @@ double max_to_root(MPI_Comm comm, double mine, int root) {
   return out;
 }
 
-PendingGather::PendingGather(MPI_Comm comm, std::span<const double> send, std::span<double> recv, int root) {
+PendingGather::PendingGather(MPI_Comm comm, std::span<const char> send, std::span<char> recv, int root) {
   const int count = count_of(send.size());
-  MPI_Igather(send.data(), count, MPI_DOUBLE, recv.data(), count, MPI_DOUBLE, root, comm, &req_);
+  MPI_Igather(send.data(), count, MPI_CHAR, recv.data(), count, MPI_CHAR, root, comm, &req_);
 }
 
 void PendingGather::wait() { MPI_Wait(&req_, MPI_STATUS_IGNORE); }

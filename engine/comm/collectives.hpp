@@ -63,7 +63,7 @@ double max_to_root(MPI_Comm comm, double mine, int root = 0);
 class PendingGather {
  public:
   PendingGather() = default;
-  PendingGather(MPI_Comm comm, std::span<const double> send, std::span<double> recv, int root = 0);
+  PendingGather(MPI_Comm comm, std::span<const char> send, std::span<char> recv, int root = 0);
   PendingGather(PendingGather&& o) noexcept : req_(o.req_) { o.req_ = MPI_REQUEST_NULL; }
   PendingGather& operator=(PendingGather&& o) noexcept {
     std::swap(req_, o.req_);
