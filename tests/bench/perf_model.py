@@ -22,7 +22,8 @@ The model (per rank and step; µs):
             doubles per halo particle) and two gradient refreshes (D+1); α, β from the ping-pong
   reduction T_r = 2 ceil(log2 P) α                         one MPI_Allreduce (dt and verdict)
   balancer  T_b = (ceil(log2 P) α + P (1+2D) 8 B / β) / 10  one allgather per check, every 10 steps
-  telemetry T_t = τ_1 P                                    rank 0 formats every rank's record
+  telemetry T_t = τ_1 P                                    rank 0 joins every rank's record text (each rank
+                                                           formats its own) and writes the line
             (τ_0 + τ_1 P fitted on the calibration runs; τ_0 is there at any P and is left out)
   noise     T_n = σ T_c z(P)                               each step waits for its slowest rank:
             z(P) the expected maximum of P standard normals, σ the measured step-to-step
@@ -228,7 +229,7 @@ def fit(cal, extra_pingpong=()):
     p["halo_a_vertical"] = float(lstsq([[x, 1.0] for x, _ in h21], [y for _, y in h21])[0][0])
     # Wall ghosts per rank per spacing of floor (or side wall) it holds: LAYERS deep, from [1,1].
     p["ghost_layers"] = LAYERS
-    # Telemetry: rank 0's time per step (it formats and writes every rank's line), τ0 + τ1 P.
+    # Telemetry: rank 0's time per step (it joins every rank's record text and writes the line), τ0 + τ1 P.
     # (the median at each rank count first: one run of the shared machine can be 10x off)
     by = {}
     for r in tel_runs:
