@@ -71,42 +71,43 @@ void Solver<D>::build_gather_lists() {
   // through the stencil rows in ascending storage order. Summing over this list in its order is
   // each particle's alone, the same on every rank: any thread count gives the same bits.
   // Two passes, counting then filling in place: no per-thread buffer doubles the lists' memory at
-  // the peak. Each row's candidates are tested four at a time (lanes.hpp) with no branch, a
+  // the peak. Each row's candidates are tested W at a time (lanes.hpp) with no branch, a
   // row's short end padded and masked: every candidate's test is the same lane arithmetic wherever
   // it falls in its row, so a pair's membership depends on the two positions alone, on any rank.
-  using lanes::vd;
-  using lanes::vm;
-  constexpr int W = lanes::W;
+  using L = lanes::For<D>;
+  using vd = typename L::vd;
+  using vm = typename L::vm;
+  constexpr int W = L::W;
   const double rv = verlet_radius();
-  const vd rv2 = lanes::splat(rv * rv);
+  const vd rv2 = L::splat(rv * rv);
   const std::size_t nf = fluid_idx_.size();
   std::array<const double*, D> X;
   for (int a = 0; a < D; ++a) X[a] = x_[a].data();
-  // fn(m, mask) for each block of four candidates m, m + 1, ... of i's stencil rows, mask the
+  // fn(m, mask) for each block of W candidates m, m + 1, ... of i's stencil rows, mask the
   // lanes within rv (and not i itself).
   auto each_block = [&](std::uint32_t i, auto&& fn) {
     vd xi[D];
-    for (int a = 0; a < D; ++a) xi[a] = lanes::splat(X[a][i]);
-    const vm iv = {i, i, i, i};
+    for (int a = 0; a < D; ++a) xi[a] = L::splat(X[a][i]);
+    const vm iv = L::splat_mask(i);
     auto test = [&](std::uint32_t m, const vd* xj, vm valid) {
-      vd r2 = lanes::splat(0);
+      vd r2 = L::splat(0);
       for (int a = 0; a < D; ++a) {
         const vd d = xi[a] - xj[a];
         r2 += d * d;
       }
-      const vm jv = {m, m + 1, m + 2, m + 3};
+      const vm jv = L::iota(m);
       fn(m, (r2 < rv2) & (jv != iv) & valid);
     };
     for_each_neighbour_range(cells_.cell[i], [&](std::uint32_t b, std::uint32_t e) {
       std::uint32_t m = b;
-      const vm all = {-1, -1, -1, -1};
+      const vm all = L::all_lanes();
       vd xj[D];
       for (; m + W <= e; m += W) {
-        for (int a = 0; a < D; ++a) xj[a] = lanes::load(X[a] + m);
+        for (int a = 0; a < D; ++a) xj[a] = L::load(X[a] + m);
         test(m, xj, all);
       }
       if (m < e) {
-        vm valid = {0, 0, 0, 0};
+        vm valid{};
         for (int a = 0; a < D; ++a) xj[a] = xi[a];
         for (int l = 0; l < W; ++l)
           if (m + static_cast<std::uint32_t>(l) < e) {
@@ -120,9 +121,9 @@ void Solver<D>::build_gather_lists() {
   gl_off_.assign(nf + 1, 0);
 #pragma omp parallel for schedule(dynamic, 256)
   for (std::size_t q = 0; q < nf; ++q) {
-    vm c = {0, 0, 0, 0};
+    vm c{};
     each_block(fluid_idx_[q], [&](std::uint32_t, vm mask) { c -= mask; });
-    gl_off_[q + 1] = static_cast<std::uint32_t>((c[0] + c[1]) + (c[2] + c[3]));
+    gl_off_[q + 1] = static_cast<std::uint32_t>(L::sum_lanes(c));
   }
   for (std::size_t q = 0; q < nf; ++q) gl_off_[q + 1] += gl_off_[q];
   // The list's buffer is kept from build to build, with an eighth to spare when it must grow: the

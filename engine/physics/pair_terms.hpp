@@ -2,7 +2,7 @@
 // Conventions: r_ij = r_i - r_j, u_ij = u_i - u_j, F = (dW/dr)/r so that ∇_i W_ij = F r_ij,
 // V_j = m_j / rho_j. Each function returns the scalar that multiplies r_ij (vector terms) or the
 // scalar increment (scalar terms); loops own iteration, these own the formulae. T is double, or
-// four pairs at once (lanes::vd, physics/lanes.hpp): one definition of each formula for both.
+// W pairs at once (lanes::Lanes<W>::vd, physics/lanes.hpp): one definition of each formula for both.
 #pragma once
 
 #include <algorithm>

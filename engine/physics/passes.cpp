@@ -1,7 +1,7 @@
 // The pair passes of the rates, in gather form (each owned fluid particle over its own list,
-// threaded, four pairs at a time): the renormalised density gradient and the force pass (with the
-// fluid's force on each solid); compute_rates runs them with the halo refreshes between. Each
-// pair term is a pure function of pair_terms.hpp.
+// threaded, W pairs at a time, physics/lanes.hpp): the renormalised density gradient and the
+// force pass (with the fluid's force on each solid); compute_rates runs them with the halo
+// refreshes between. Each pair term is a pure function of pair_terms.hpp.
 #include "physics/solver.hpp"
 
 #include <algorithm>
@@ -114,31 +114,32 @@ void Solver<D>::density_gradient_gather(const std::uint32_t* qs, std::size_t nq)
   const std::uint32_t* GJ = gl_j_.data();
   const std::uint32_t* GO = gl_off_.data();
   const std::uint32_t* FI = fluid_idx_.data();
-  // Each particle's own sums, over its list four pairs at a time (physics/lanes.hpp): the same
-  // bits for any thread count, and for any split of the fluid into parts (qs: positions in
-  // fluid_idx_; null: all of them).
-  using lanes::vd;
-  using lanes::vm;
+  // Each particle's own sums, over its list W pairs at a time (physics/lanes.hpp: 4 in 2D, 8 in
+  // 3D with AVX-512): the same bits for any thread count, and for any split of the fluid into
+  // parts (qs: positions in fluid_idx_; null: all of them).
+  using L = lanes::For<D>;
+  using vd = typename L::vd;
+  using vm = typename L::vm;
 #pragma omp parallel for schedule(runtime)  // static unless OMP_SCHEDULE says otherwise (run_case)
   for (std::size_t k = 0; k < nq; ++k) {
     const std::size_t q = qs ? qs[k] : k;
     const std::uint32_t i = FI[q];
     const lanes::KernelLanes Kq(K);  // this particle's own copy: its constants stay in registers
     vd ai[NA];
-    for (int c = 0; c < NA; ++c) ai[c] = lanes::splat(0);
+    for (int c = 0; c < NA; ++c) ai[c] = L::splat(0);
     vd xi[D];
-    for (int a = 0; a < D; ++a) xi[a] = lanes::splat(X[a][i]);
-    const vd rho_i = lanes::splat(R[i]);
+    for (int a = 0; a < D; ++a) xi[a] = L::splat(X[a][i]);
+    const vd rho_i = L::splat(R[i]);
     // One block of W pairs: jj their indices, valid the lanes that are pairs of the list.
     auto block = [&](const std::uint32_t* jj, vm valid) {
       vd r[D];  // r_ij
-      const vd r2 = lanes::separation<D>(xi, X, jj, r);
+      const vd r2 = L::separation(xi, X, jj, r);
       const vm in = valid & (r2 < s2);
-      if (!lanes::any(in)) return;
-      const vd F = lanes::select(in, lanes::grad_factor(Kq, lanes::sqrt(r2)), lanes::splat(0));
-      const vd V_j = lanes::gather(Vol, jj);
+      if (!L::any(in)) return;
+      const vd F = L::select(in, lanes::grad_factor(Kq, L::sqrt(r2)), L::splat(0));
+      const vd V_j = L::gather(Vol, jj);
       const vd w = terms::renormalisation_weight(F, V_j);
-      const vd drho = lanes::gather(R, jj) - rho_i;  // G_i += drho F V_j r_ij
+      const vd drho = L::gather(R, jj) - rho_i;  // G_i += drho F V_j r_ij
       const vd f = F * V_j;
       int c = 0;
       for (int a = 0; a < D; ++a)
@@ -148,9 +149,9 @@ void Solver<D>::density_gradient_gather(const std::uint32_t* qs, std::size_t nq)
         ai[NB + D + a] += f * r[a];
       }
     };
-    lanes::for_each_block(GJ, GO[q], GO[q + 1], i, block);
+    L::for_each_block(GJ, GO[q], GO[q + 1], i, block);
     double sums[NA];
-    for (int c = 0; c < NA; ++c) sums[c] = lanes::sum(ai[c]);
+    for (int c = 0; c < NA; ++c) sums[c] = L::sum(ai[c]);
     double g[D], nrm[D];
     finish_gradient<D>(sums, lambda_[i], g, nrm);
     for (int a = 0; a < D; ++a) {
@@ -190,11 +191,12 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
   const std::uint32_t* GO = gl_off_.data();
   const std::uint32_t* FI = fluid_idx_.data();
   // qs: positions in fluid_idx_ (null: all of them); max_a2 takes the largest |a|² of the part.
-  // Four pairs at a time (physics/lanes.hpp). The distances are computed again, as the density
+  // W pairs at a time (physics/lanes.hpp). The distances are computed again, as the density
   // gradient pass computed them (kept, they cost 8 bytes a pair: 1.2 kB per fluid particle in 3D);
   // a pair of the list beyond the support is masked out.
-  using lanes::vd;
-  using lanes::vm;
+  using L = lanes::For<D>;
+  using vd = typename L::vd;
+  using vm = typename L::vm;
   // With solids: the fluid's force and torque on each solid, summed exactly (ExactSum: any order,
   // so any thread and rank count, gives the same bits), one set per thread, added after the loop.
   const std::int32_t* SO = Solids ? solid_of_.data() : nullptr;
@@ -211,38 +213,38 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
     ExactSum* mine = Solids ? per_thread.data() + static_cast<std::size_t>(omp_get_thread_num()) * ns * (D + 1) : nullptr;
     const lanes::KernelLanes Kq(K);  // as in the gradient pass
     vd ai[NF];
-    for (int c = 0; c < NF; ++c) ai[c] = lanes::splat(0);
-    vm near = {0, 0, 0, 0};
+    for (int c = 0; c < NF; ++c) ai[c] = L::splat(0);
+    vm near{};
     vd xi[D], ui[D], gi[D];
     for (int a = 0; a < D; ++a) {
-      xi[a] = lanes::splat(X[a][i]);
-      ui[a] = lanes::splat(U[a][i]);
-      gi[a] = lanes::splat(Gr[a][i]);
+      xi[a] = L::splat(X[a][i]);
+      ui[a] = L::splat(U[a][i]);
+      gi[a] = L::splat(Gr[a][i]);
     }
-    const vd rho_i = lanes::splat(R[i]), p_i = lanes::splat(P[i]);
+    const vd rho_i = L::splat(R[i]), p_i = L::splat(P[i]);
     auto block = [&](const std::uint32_t* jj, vm valid) {
       vd r[D];  // r_ij
-      const vd r2 = lanes::separation<D>(xi, X, jj, r);
+      const vd r2 = L::separation(xi, X, jj, r);
       const vm in = valid & (r2 < s2);
-      if (!lanes::any(in)) return;
-      const vd rr = lanes::sqrt(r2);
-      const vd F = lanes::select(in, lanes::grad_factor(Kq, rr), lanes::splat(0));
-      const vd V_j = lanes::gather(Vol, jj);
-      vd ur = lanes::splat(0);  // u_ij · r_ij
-      for (int a = 0; a < D; ++a) ur += (ui[a] - lanes::gather(U[a], jj)) * r[a];
-      const vd cp = terms::pressure(p_i, lanes::gather(P, jj), F, V_j);
+      if (!L::any(in)) return;
+      const vd rr = L::sqrt(r2);
+      const vd F = L::select(in, lanes::grad_factor(Kq, rr), L::splat(0));
+      const vd V_j = L::gather(Vol, jj);
+      vd ur = L::splat(0);  // u_ij · r_ij
+      for (int a = 0; a < D; ++a) ur += (ui[a] - L::gather(U[a], jj)) * r[a];
+      const vd cp = terms::pressure(p_i, L::gather(P, jj), F, V_j);
       const vd cv = terms::viscosity(alpha_h_c, ur, r2, eps_h2, F, V_j);
       ai[DIV] += terms::divergence(ur, F, V_j);
       if constexpr (Delta) {
-        vd gr = lanes::splat(0);
-        for (int a = 0; a < D; ++a) gr += (gi[a] + lanes::gather(Gr[a], jj)) * r[a];
-        ai[DIF] += terms::density_diffusion(rho_i, lanes::gather(R, jj), gr, F, V_j);
+        vd gr = L::splat(0);
+        for (int a = 0; a < D; ++a) gr += (gi[a] + L::gather(Gr[a], jj)) * r[a];
+        ai[DIF] += terms::density_diffusion(rho_i, L::gather(R, jj), gr, F, V_j);
       }
-      vd cs = lanes::splat(0);
+      vd cs = L::splat(0);
       if constexpr (Shift) {
         const vd Wv = lanes::value(Kq, rr);
         cs = terms::shifting(Wv, inv_W_dx, F, V_j);
-        near |= in & (lanes::gather(Lam, jj) < surface_lambda);
+        near |= in & (L::gather(Lam, jj) < surface_lambda);
       }
       for (int a = 0; a < D; ++a) {
         ai[AP + a] += cp * r[a];
@@ -255,7 +257,7 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
         // the pair on i, m_i (cp / ρ_i + cv) r_ij (Newton's third law), and its torque about the
         // solid's reference point at the stage, the force applied at the ghost (z component). Only
         // the owner of i sums the pair, so each counts once over the ranks.
-        for (int l = 0; l < lanes::W; ++l) {
+        for (int l = 0; l < L::W; ++l) {
           if (!in[l] || SO[jj[l]] < 0) continue;
           const double c = -(Vol[i] * cp[l] + M[i] * cv[l]);
           const auto so = static_cast<std::size_t>(SO[jj[l]]);
@@ -265,17 +267,17 @@ void Solver<D>::force_pass(const std::uint32_t* qs, std::size_t nq, double& max_
         }
       }
     };
-    lanes::for_each_block(GJ, GO[q], GO[q + 1], i, block);
+    L::for_each_block(GJ, GO[q], GO[q + 1], i, block);
     double a2 = 0;
     for (int a = 0; a < D; ++a) {
-      const double acc = lanes::sum(ai[AP + a]) / R[i] + lanes::sum(ai[AV + a]) + p_.gravity[a];
+      const double acc = L::sum(ai[AP + a]) / R[i] + L::sum(ai[AV + a]) + p_.gravity[a];
       acc_[a][q] = acc;
       a2 += acc * acc;
-      if constexpr (Shift) shift_[a][q] = lanes::sum(ai[SH + a]);
+      if constexpr (Shift) shift_[a][q] = L::sum(ai[SH + a]);
     }
-    if constexpr (Shift) near_surface_[q] = lanes::any(near);
+    if constexpr (Shift) near_surface_[q] = L::any(near);
     max_acc = std::max(max_acc, a2);
-    drho_[q] = R[i] * lanes::sum(ai[DIV]) + (Delta ? delta_h_c * lanes::sum(ai[DIF]) : 0.0);
+    drho_[q] = R[i] * L::sum(ai[DIV]) + (Delta ? delta_h_c * L::sum(ai[DIF]) : 0.0);
   }
   max_a2 = max_acc;
   if constexpr (Solids)

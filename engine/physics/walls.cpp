@@ -126,39 +126,40 @@ NodeFit<D> Solver<D>::node_fit(std::size_t q, std::uint32_t g, const GhostNode<D
     U[a] = u_[a].data();
   }
   const lanes::KernelLanes KL(K);
-  using lanes::vd;
-  using lanes::vm;
+  using L = lanes::For<D>;
+  using vd = typename L::vd;
+  using vm = typename L::vm;
   // A = Σ w d dᵀ, F = Σ w d [ρ, u]ᵀ (one column per field), d = (1, (x_j - node)/h), summed
-  // four neighbours at a time (physics/lanes.hpp): A's upper triangle, F, and the range of each
+  // W neighbours at a time (physics/lanes.hpp): A's upper triangle, F, and the range of each
   // field over the node's neighbours.
   constexpr int E = D + 1, NA = E * (E + 1) / 2;
   vd Al[NA], Fl[E * E], lo[E], hi[E];
-  for (int c = 0; c < NA; ++c) Al[c] = lanes::splat(0);
-  for (int c = 0; c < E * E; ++c) Fl[c] = lanes::splat(0);
+  for (int c = 0; c < NA; ++c) Al[c] = L::splat(0);
+  for (int c = 0; c < E * E; ++c) Fl[c] = L::splat(0);
   for (int c = 0; c < E; ++c) {
-    lo[c] = lanes::splat(std::numeric_limits<double>::infinity());
-    hi[c] = lanes::splat(-std::numeric_limits<double>::infinity());
+    lo[c] = L::splat(std::numeric_limits<double>::infinity());
+    hi[c] = L::splat(-std::numeric_limits<double>::infinity());
   }
-  vd counted = lanes::splat(0);
+  vd counted = L::splat(0);
   auto block = [&](const std::uint32_t* jj, vm valid) {
     vd d[E];
-    d[0] = lanes::splat(1);
-    vd r2 = lanes::splat(0);
+    d[0] = L::splat(1);
+    vd r2 = L::splat(0);
     for (int a = 0; a < D; ++a) {
-      const vd da = lanes::gather(X[a], jj) - gn.node[a];
+      const vd da = L::gather(X[a], jj) - gn.node[a];
       r2 += da * da;
       d[a + 1] = da * inv_h;
     }
     const vm in = valid & (r2 < s2);
-    if (!lanes::any(in)) return;
-    const vd rho_j = lanes::gather(Rho, jj);
-    const vd w = lanes::select(in, lanes::value(KL, lanes::sqrt(r2)) * lanes::gather(M, jj) / rho_j, lanes::splat(0));
+    if (!L::any(in)) return;
+    const vd rho_j = L::gather(Rho, jj);
+    const vd w = L::select(in, lanes::value(KL, L::sqrt(r2)) * L::gather(M, jj) / rho_j, L::splat(0));
     vd f[E];
     f[0] = rho_j;
-    for (int a = 0; a < D; ++a) f[a + 1] = lanes::gather(U[a], jj);
+    for (int a = 0; a < D; ++a) f[a + 1] = L::gather(U[a], jj);
     for (int c = 0; c < E; ++c) {
-      lo[c] = lanes::select(in & (f[c] < lo[c]), f[c], lo[c]);
-      hi[c] = lanes::select(in & (f[c] > hi[c]), f[c], hi[c]);
+      lo[c] = L::select(in & (f[c] < lo[c]), f[c], lo[c]);
+      hi[c] = L::select(in & (f[c] > hi[c]), f[c], hi[c]);
     }
     int c = 0;
     for (int a = 0; a < E; ++a) {
@@ -166,21 +167,25 @@ NodeFit<D> Solver<D>::node_fit(std::size_t q, std::uint32_t g, const GhostNode<D
       for (int b = a; b < E; ++b, ++c) Al[c] += wd * d[b];
       for (int b = 0; b < E; ++b) Fl[a * E + b] += wd * f[b];
     }
-    counted += lanes::select(in, lanes::splat(1), lanes::splat(0));
+    counted += L::select(in, L::splat(1), L::splat(0));
   };
-  lanes::for_each_block(gnode_j_.data(), gnode_off_[q], gnode_off_[q + 1], g, block);
+  L::for_each_block(gnode_j_.data(), gnode_off_[q], gnode_off_[q + 1], g, block);
   Mat A, F;
   double lo_s[E], hi_s[E];
   {
     int c = 0;
     for (int a = 0; a < E; ++a) {
-      for (int b2 = a; b2 < E; ++b2, ++c) A(a, b2) = A(b2, a) = lanes::sum(Al[c]);
-      for (int b2 = 0; b2 < E; ++b2) F(a, b2) = lanes::sum(Fl[a * E + b2]);
-      lo_s[a] = std::min(std::min(lo[a][0], lo[a][1]), std::min(lo[a][2], lo[a][3]));
-      hi_s[a] = std::max(std::max(hi[a][0], hi[a][1]), std::max(hi[a][2], hi[a][3]));
+      for (int b2 = a; b2 < E; ++b2, ++c) A(a, b2) = A(b2, a) = L::sum(Al[c]);
+      for (int b2 = 0; b2 < E; ++b2) F(a, b2) = L::sum(Fl[a * E + b2]);
+      lo_s[a] = lo[a][0];
+      hi_s[a] = hi[a][0];
+      for (int l = 1; l < L::W; ++l) {  // (exact: any order gives the same)
+        lo_s[a] = std::min(lo_s[a], lo[a][l]);
+        hi_s[a] = std::max(hi_s[a], hi[a][l]);
+      }
     }
   }
-  const int count = static_cast<int>(lanes::sum(counted));
+  const int count = static_cast<int>(L::sum(counted));
   double rho_n = p_.rho0;
   std::array<double, D> u_n{}, grad_n{};
   if (count > 0) {
