@@ -6,6 +6,7 @@
 #include <cstring>
 #include <string>
 #include <string_view>
+#include <type_traits>
 
 namespace sph {
 
@@ -31,8 +32,24 @@ struct TextOut {
     std::memcpy(p, s.data(), n);
     p += n;
   }
-  void number(double v) { p = std::to_chars(p, end, v, std::chars_format::general, 9).ptr; }
-  void integer(long long v) { p = std::to_chars(p, end, v).ptr; }
+  void value(double v) { p = std::to_chars(p, end, v, std::chars_format::general, 9).ptr; }
+  void value(long long v) { p = std::to_chars(p, end, v).ptr; }
+  // `lead` (the separator and the key), then the value
+  template <class T>
+  void field(std::string_view lead, T v) {
+    text(lead);
+    if constexpr (std::is_floating_point_v<T>) value(static_cast<double>(v));
+    else value(static_cast<long long>(v));
+  }
+  template <std::size_t N>
+  void array(std::string_view lead, const std::array<double, N>& v) {
+    text(lead);
+    for (std::size_t a = 0; a < N; ++a) {
+      if (a) text(",");
+      value(v[a]);
+    }
+    text("]");
+  }
 };
 
 }  // namespace
@@ -41,36 +58,18 @@ template <int D>
 void write_rank_record(const RankRecord<D>& r, char* slot) {
   std::memset(slot, 0, rank_record_slot<D>);
   TextOut o{slot, slot + rank_record_slot<D> - 1};  // the last byte stays NUL
-  o.text("{\"rank\":");
-  o.integer(r.rank);
-  o.text(",\"sph_time\":");
-  o.number(r.sph);
-  o.text(",\"sph_cpu\":");
-  o.number(r.cpu);
-  o.text(",\"comm_time\":");
-  o.number(r.comm);
-  o.text(",\"lb_time\":");
-  o.number(r.lb);
-  o.text(",\"n_fluid\":");
-  o.integer(r.n_fluid);
-  o.text(",\"n_wall\":");
-  o.integer(r.n_wall);
-  o.text(",\"n_interp\":");
-  o.integer(r.n_interp);
-  o.text(",\"n_halo\":");
-  o.integer(r.n_halo);
-  o.text(",\"bounds\":{\"min\":[");
-  for (int a = 0; a < D; ++a) {
-    if (a) o.text(",");
-    o.number(r.lo[a]);
-  }
-  o.text("],\"max\":[");
-  for (int a = 0; a < D; ++a) {
-    if (a) o.text(",");
-    o.number(r.hi[a]);
-  }
-  o.text("]},\"threads\":");
-  o.integer(r.threads);
+  o.field("{\"rank\":", r.rank);
+  o.field(",\"sph_time\":", r.sph);
+  o.field(",\"sph_cpu\":", r.cpu);
+  o.field(",\"comm_time\":", r.comm);
+  o.field(",\"lb_time\":", r.lb);
+  o.field(",\"n_fluid\":", r.n_fluid);
+  o.field(",\"n_wall\":", r.n_wall);
+  o.field(",\"n_interp\":", r.n_interp);
+  o.field(",\"n_halo\":", r.n_halo);
+  o.array(",\"bounds\":{\"min\":[", r.lo);
+  o.array(",\"max\":[", r.hi);
+  o.field("},\"threads\":", r.threads);
   o.text("}");
 }
 
@@ -119,23 +118,16 @@ void TelemetryOutput<D>::write(Batch& b) {
   const std::size_t n = b.meta.size() / 4;
   std::string out;
   out.reserve(n * (96 + static_cast<std::size_t>(ranks_) * (kSlot / 2)));
-  char buf[32];
-  auto number = [&](double v, bool integer) {
-    const auto r = integer ? std::to_chars(buf, buf + sizeof buf, static_cast<long long>(v))
-                           : std::to_chars(buf, buf + sizeof buf, v, std::chars_format::general, 9);
-    out.append(buf, r.ptr);
-  };
   for (std::size_t k = 0; k < n; ++k) {
     const double* m = &b.meta[4 * k];
-    out += "{\"step\":";
-    number(m[0], true);
-    out += ",\"t\":";
-    number(m[1], false);
-    out += ",\"dt\":";
-    number(m[2], false);
-    out += ",\"wall_time\":";
-    number(m[3], false);
-    out += ",\"ranks\":[";
+    char head[128];  // at most 111 characters
+    TextOut o{head, head + sizeof head};
+    o.field("{\"step\":", static_cast<long long>(m[0]));
+    o.field(",\"t\":", m[1]);
+    o.field(",\"dt\":", m[2]);
+    o.field(",\"wall_time\":", m[3]);
+    o.text(",\"ranks\":[");
+    out.append(head, o.p);
     for (int r = 0; r < ranks_; ++r) {
       const char* v = &b.recv[(static_cast<std::size_t>(r) * n + k) * kSlot];
       if (r) out += ',';
