@@ -9,6 +9,7 @@
 // round-off).
 #pragma once
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstdint>
@@ -107,6 +108,17 @@ struct Lanes {
     return s;
   }
   [[gnu::always_inline]] static double sum(vd v) { return sum_lanes(v); }
+  // The smallest and the largest lane (exact: any order gives the same).
+  static double min_lanes(vd v) {
+    double m = v[0];
+    for (int l = 1; l < W; ++l) m = std::min(m, v[l]);
+    return m;
+  }
+  static double max_lanes(vd v) {
+    double m = v[0];
+    for (int l = 1; l < W; ++l) m = std::max(m, v[l]);
+    return m;
+  }
   [[gnu::always_inline]] static bool any(vm m) {
     if constexpr (W == 8) {
 #if defined(__AVX512F__)

@@ -177,12 +177,8 @@ NodeFit<D> Solver<D>::node_fit(std::size_t q, std::uint32_t g, const GhostNode<D
     for (int a = 0; a < E; ++a) {
       for (int b2 = a; b2 < E; ++b2, ++c) A(a, b2) = A(b2, a) = L::sum(Al[c]);
       for (int b2 = 0; b2 < E; ++b2) F(a, b2) = L::sum(Fl[a * E + b2]);
-      lo_s[a] = lo[a][0];
-      hi_s[a] = hi[a][0];
-      for (int l = 1; l < L::W; ++l) {  // (exact: any order gives the same)
-        lo_s[a] = std::min(lo_s[a], lo[a][l]);
-        hi_s[a] = std::max(hi_s[a], hi[a][l]);
-      }
+      lo_s[a] = L::min_lanes(lo[a]);  // over every lane (lanes 0-3 only, with 8 lanes, made
+      hi_s[a] = L::max_lanes(hi[a]);  // the 3D dam break at 0.05 m unstable: test_lanes.cpp)
     }
   }
   const int count = static_cast<int>(L::sum(counted));
