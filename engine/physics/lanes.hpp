@@ -165,12 +165,10 @@ struct Lanes {
       block(jj, valid);
     }
   }
-
 };
 
 template <int D>
 using For = Lanes<width<D>>;
-
 
 // Kernel<D>::value and grad_factor, W at once (the same formulae; zero beyond the support),
 // with the kernel's constant factors multiplied once, in the formulae's order (the same bits), and

@@ -177,8 +177,8 @@ NodeFit<D> Solver<D>::node_fit(std::size_t q, std::uint32_t g, const GhostNode<D
     for (int a = 0; a < E; ++a) {
       for (int b2 = a; b2 < E; ++b2, ++c) A(a, b2) = A(b2, a) = L::sum(Al[c]);
       for (int b2 = 0; b2 < E; ++b2) F(a, b2) = L::sum(Fl[a * E + b2]);
-      lo_s[a] = L::min_lanes(lo[a]);  // over every lane (lanes 0-3 only, with 8 lanes, made
-      hi_s[a] = L::max_lanes(hi[a]);  // the 3D dam break at 0.05 m unstable: test_lanes.cpp)
+      lo_s[a] = L::min_lanes(lo[a]);  // over every lane
+      hi_s[a] = L::max_lanes(hi[a]);
     }
   }
   const int count = static_cast<int>(L::sum(counted));
