@@ -127,7 +127,9 @@ FieldSet Solver<D>::fields(int group) {
   FieldSet f;
   switch (group) {
     case group_state:
-      f.add(x_).add(u_).add(rho_).add(pres_).add(mass_);
+      // A fluid particle's mass is fixed (the halo's record carried it) and its pressure is the
+      // equation of state's of its density: end_refresh computes that for the copies.
+      f.add(x_).add(u_).add(rho_);
       break;
     case group_gradient:
       f.add(grad_).add(lambda_);
@@ -167,12 +169,18 @@ template <int D>
 void Solver<D>::begin_refresh(int group) {
   if (!comm_) return;
   refresh_fields_ = fields(group);
+  refresh_group_ = group;
   comm_->begin_gather(refresh_plan_, refresh_fields_, group);
 }
 
 template <int D>
 void Solver<D>::end_refresh() {
-  if (comm_) comm_->end_gather(refresh_plan_, refresh_fields_);
+  if (!comm_) return;
+  comm_->end_gather(refresh_plan_, refresh_fields_);
+  if (refresh_group_ != group_state) return;
+  const double c2 = p_.c0 * p_.c0;
+  for (const auto& slots : refresh_plan_.imports)
+    for (const std::uint32_t i : slots) pres_[i] = terms::pressure_from_density(rho_[i], p_.rho0, c2);
 }
 
 template <int D>

@@ -90,15 +90,20 @@ void finish_gradient(const double* ai, double& lambda, double* grad, double* nor
 
 template <int D>
 void Solver<D>::compute_volumes(int part) {
-  // V_j = m_j / ρ_j of every local particle: part 0 those whose state is final before the state
-  // refresh lands (state_ready_), part 1 the others, part 2 all (elementwise: the same bits).
+  // V_j = m_j / ρ_j (elementwise: the same bits whichever part computes it). Part 0 and 2: every
+  // local particle (part 0 before the state refresh lands: the unready ones get stale values,
+  // read by no work until part 1); part 1: the unready ones again (split_for_overlap), after it.
   const std::size_t n = rho_.size();
-  volume_.resize(n);
-  const std::uint8_t* ready = state_ready_.data();
-  const bool all = part == 2 || state_ready_.size() != n;
+  if (part == 1 && state_ready_.size() == n) {
+    const std::uint32_t* u = unready_idx_.data();
+    const std::size_t nu = unready_idx_.size();
 #pragma omp parallel for schedule(static)
-  for (std::size_t i = 0; i < n; ++i)
-    if (all || ready[i] == (part == 0 ? 1 : 0)) volume_[i] = mass_[i] / rho_[i];
+    for (std::size_t k = 0; k < nu; ++k) volume_[u[k]] = mass_[u[k]] / rho_[u[k]];
+    return;
+  }
+  volume_.resize(n);
+#pragma omp parallel for schedule(static)
+  for (std::size_t i = 0; i < n; ++i) volume_[i] = mass_[i] / rho_[i];
 }
 
 template <int D>
@@ -373,7 +378,9 @@ void Solver<D>::split_for_overlap() {
   // (gradients): a superset of its list, so the test is conservative, and each row costs two
   // differences of running counts over the storage instead of a look at each list entry.
   std::vector<std::uint32_t> unready(n + 1, 0), halo(n + 1, 0);
+  unready_idx_.clear();
   for (std::size_t j = 0; j < n; ++j) {
+    if (!state_ready_[j]) unready_idx_.push_back(static_cast<std::uint32_t>(j));
     unready[j + 1] = unready[j] + (state_ready_[j] ? 0u : 1u);
     halo[j + 1] = halo[j] + (halo_fluid(static_cast<std::uint32_t>(j)) ? 1u : 0u);
   }

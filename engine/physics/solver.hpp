@@ -268,7 +268,7 @@ class Solver {
   template <bool Delta, bool Shift, bool Solids>
   void force_pass(const std::uint32_t* qs, std::size_t nq, double& max_a2);
   void density_gradient_gather(const std::uint32_t* qs, std::size_t nq);  // full lists, gather, threaded
-  void compute_volumes(int part);  // volume_: 0 the state_ready_ particles, 1 the others, 2 all
+  void compute_volumes(int part);  // volume_: 0 and 2 every particle, 1 the unready ones again
   // The parts of the gather form's passes around the halo refreshes (compute_rates), at a build.
   void split_for_overlap();
   void build_gather_lists();        // the full Verlet list of every owned fluid particle
@@ -330,6 +330,7 @@ class Solver {
   // sort_particles permutes it with the particles.
   CommPlan refresh_plan_;
   FieldSet refresh_fields_;  // the fields of the refresh in flight
+  int refresh_group_ = group_state;
   int wall_layers_ = 0;
 
   // per-stage work arrays (sorted storage)
@@ -356,6 +357,7 @@ class Solver {
   std::vector<std::uint32_t> ghost_first_q_, ghost_last_q_, state_first_q_, state_last_q_;
   std::vector<std::uint32_t> grad_first_q_, grad_last_q_;
   std::vector<std::uint8_t> state_ready_;  // per local particle, see split_for_overlap
+  std::vector<std::uint32_t> unready_idx_;  // the local particles with !state_ready_, ascending
   bool state_in_flight_ = false;           // step() began a state refresh; compute_rates ends it
   bool begun_ = false;                     // begin_next_step did the first parts of the predictor
   // The last step's list decision: the reduced displacement, speed and |a| at its start, its dt,

@@ -22,8 +22,9 @@ namespace sph {
 
 template <int D>
 void Solver<D>::select_active_ghosts() {
-  // A ghost's values matter in this step only if a fluid particle (owned or a halo copy) can come
-  // within the kernel support of it, or it lies in a pressure probe's support. Those ghosts are
+  // A ghost's values matter in this step only if a fluid particle (owned or a halo copy; for a halo
+  // copy of a ghost, owned) can come within the kernel support of it, or it lies in a pressure
+  // probe's support. Those ghosts are
   // active: each keeps the fluid particles within support + skin of its node, in the canonical
   // order, for ghost_pass. Inactive ghosts hold the dry-wall state (p = 0, ρ = ρ0, u = 0) that
   // ghost_pass gives a node with no fluid.
@@ -31,7 +32,7 @@ void Solver<D>::select_active_ghosts() {
   // the halo (halo_width) holds every fluid particle within support + skin of the node of any
   // ghost that owned fluid can reach, so such a ghost gets the same neighbours in the same order,
   // hence the same bits, as on its owner. A halo ghost that only halo fluid reaches may have an
-  // incomplete node neighbourhood, but no owned particle pairs with it.
+  // incomplete node neighbourhood, and no owned particle pairs with it: it stays inactive.
   const double rv = verlet_radius();
   const double rv2 = rv * rv;
   const double s2 = kernel_.support * kernel_.support;
@@ -48,8 +49,10 @@ void Solver<D>::select_active_ghosts() {
       return r2 < r2max && fn(j);
     });
   };
-  // Whether ghost g is active (and if not, its dry-wall state); elementwise.
-  auto active_one = [&](std::uint32_t g) {
+  // Whether ghost g is active (and if not, its dry-wall state); elementwise. A halo copy is
+  // active only where owned fluid reaches it (or a probe): the copies that only other halo fluid
+  // reaches are read by no work of this rank, and their owners fit them.
+  auto active_one = [&](std::uint32_t g, bool halo_copy) {
     double xg[D];
     for (int a = 0; a < D; ++a) xg[a] = x_[a][g];
     bool active = false;
@@ -58,7 +61,8 @@ void Solver<D>::select_active_ghosts() {
       for (int a = 0; a < D; ++a) r2 += (xg[a] - pr[a]) * (xg[a] - pr[a]);
       active = active || r2 < s2;
     }
-    if (!active) fluid_within(cells_.cell[g], xg, rv2, [&](std::uint32_t) { return active = true; });
+    if (!active)
+      fluid_within(cells_.cell[g], xg, rv2, [&](std::uint32_t j) { return active = !halo_copy || owned_[j]; });
     if (!active) {
       pres_[g] = 0.0;
       rho_[g] = p_.rho0;
@@ -84,7 +88,7 @@ void Solver<D>::select_active_ghosts() {
 #pragma omp parallel for schedule(dynamic, 64)
   for (std::size_t k = 0; k < ng; ++k) {
     std::uint32_t c = 0;
-    const bool active = active_one(all[k]);
+    const bool active = active_one(all[k], k >= ghost_idx_.size());
     if (active) node_list(all[k], [&](std::uint32_t) { ++c; });
     len[k] = active ? c + 1 : 0;  // 0: inactive; else 1 + the length of its node list
   }
