@@ -133,6 +133,13 @@ int main(int argc, char** argv) {
     std::printf("sph-engine %s\n", version);
     return 0;
   }
+  // Open MPI's shared-memory transport sends a message up to its eager limit (4 KiB by default)
+  // in one copy through its queues, and a larger one by a rendezvous, the receiver then reading
+  // the sender's buffer with a system call. A 2D halo refresh is 5-30 KB: at 32 KiB, the largest
+  // that transport takes without a larger fragment size, the refreshes go eagerly (2 ranks, 2D at
+  // 0.01 m: the communication time -32 %, the step loop -1 %). The environment's value wins;
+  // other MPI libraries ignore the variable.
+  setenv("OMPI_MCA_btl_vader_eager_limit", "32768", 0);
   // Threads inside a rank call no MPI: only the main thread does (MPI_THREAD_FUNNELED).
   int provided = 0;
   MPI_Init_thread(&argc, &argv, MPI_THREAD_FUNNELED, &provided);
