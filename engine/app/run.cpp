@@ -110,6 +110,7 @@ class Runner {
     }
     comm::Decomposition<D> dec(grid, lo, hi, cfg.decomposition_bounds);
     if (restart_) restore_bounds(restart_->meta, dec);
+    else if (ranks_ > 1 && cfg.lb_initial) balance::initial_cut(solver_, dec, solver_.halo_width());
     // Subdomains may be thinner than the halo width (a boundary along a wall): the neighbour
     // sets then reach past the adjacent subdomain, so no particle a rank needs is ever missed.
     if (ranks_ > 1) {

@@ -55,6 +55,45 @@ inline bool move_boundary(std::vector<double>& bounds, std::size_t b, double la,
   return true;
 }
 
+// The boundaries that cut a load profile into `parts` of equal load: hist[b] is the load in
+// [lo + b w, lo + (b + 1) w). Boundary k goes to the bin edge where the running load first reaches
+// k / parts of the total, or the edge before it where that is nearer; then each part is made at least min_width wide (left to right, then
+// right to left). Returns all parts + 1 boundaries (lo first, hi last), or an empty vector when
+// there is no load or parts of min_width do not fit in [lo, hi] (then nothing should move).
+inline std::vector<double> cut_profile(const std::vector<long>& hist, double lo, double hi, double w, int parts,
+                                       double min_width) {
+  if (parts < 1 || !(hi > lo) || parts * min_width > hi - lo) return {};
+  long total = 0;
+  for (const long v : hist) total += v;
+  if (total <= 0) return {};
+  std::vector<double> b(static_cast<std::size_t>(parts + 1));
+  b.front() = lo;
+  b.back() = hi;
+  long run = 0;
+  std::size_t bin = 0;
+  for (int k = 1; k < parts; ++k) {
+    // the first bin edge with parts * load(below it) >= k * total, in loads times parts (exact)
+    const double target = static_cast<double>(k) * static_cast<double>(total);
+    while (bin < hist.size() && static_cast<double>(run) * parts < target) run += hist[bin++];
+    std::size_t edge = bin;
+    if (bin > 0 && target - static_cast<double>(run - hist[bin - 1]) * parts < static_cast<double>(run) * parts - target)
+      edge = bin - 1;
+    b[static_cast<std::size_t>(k)] = std::min(hi, lo + static_cast<double>(edge) * w);
+  }
+  for (int k = 1; k < parts; ++k)
+    b[static_cast<std::size_t>(k)] = std::max(b[static_cast<std::size_t>(k)], b[static_cast<std::size_t>(k - 1)] + min_width);
+  for (int k = parts - 1; k >= 1; --k)
+    b[static_cast<std::size_t>(k)] = std::min(b[static_cast<std::size_t>(k)], b[static_cast<std::size_t>(k + 1)] - min_width);
+  return b;
+}
+
+// The bin of coordinate v in a profile of `bins` bins of width w from lo (clamped to the ends).
+inline std::size_t profile_bin(double v, double lo, double w, std::size_t bins) {
+  const double f = std::floor((v - lo) / w);
+  if (!(f > 0)) return 0;
+  return std::min(bins - 1, static_cast<std::size_t>(f));
+}
+
 // One balancing pass (seed §4.2): x boundaries between column sets first (column loads), then
 // the y boundaries within each column, then in 3D the z boundaries within each (k, m) stack
 // (balancing along the third axis, the seed's future work). `crossed` may be empty (no particle

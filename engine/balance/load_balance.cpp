@@ -43,6 +43,60 @@ std::vector<double> all_bounds(const comm::Decomposition<D>& dec) {
 
 }  // namespace
 
+// The direct cut (load_balance.initial), before the particles are distributed: every rank still
+// holds them all, so every rank computes the same boundaries with no communication. Each particle
+// carries the particle measure's weight (fluid 1, active ghosts 2; the halo is left to the
+// iterations). The x boundaries split the profile along x evenly, then each column's y boundaries
+// its own profile along y, then in 3D each stack's z boundaries. One distribution, where
+// one-spacing moves took as many iterations as the boundaries were spacings from balance (at 1,920
+// ranks, more than the iterations' 1,000).
+template <int D>
+void initial_cut(const Solver<D>& solver, comm::Decomposition<D>& dec, double min_width) {
+  const auto grid = dec.grid();
+  const double w = solver.params().dx;
+  const auto& x = solver.x();
+  std::vector<std::pair<std::uint32_t, long>> items;  // (particle, weight)
+  for (const std::uint32_t i : solver.fluid_index()) items.emplace_back(i, 1L);
+  for (const std::uint32_t g : solver.active_ghosts()) items.emplace_back(g, 2L);
+  // Along axis a: one profile for each group (column, stack) that the boundaries before it made.
+  auto level = [&](int a, int groups, auto&& group_of, auto&& bounds_of) {
+    const std::vector<double>& first = bounds_of(0);
+    const double lo = first.front(), hi = first.back();
+    const auto bins = static_cast<std::size_t>(std::max(1.0, std::ceil((hi - lo) / w)));
+    std::vector<long> hist(bins * static_cast<std::size_t>(groups), 0L);
+    for (const auto& [i, wt] : items) {
+      double pos[D];
+      for (int b = 0; b < D; ++b) pos[b] = x[b][i];
+      hist[static_cast<std::size_t>(group_of(pos)) * bins + profile_bin(pos[a], lo, w, bins)] += wt;
+    }
+    for (int gr = 0; gr < groups; ++gr) {
+      std::vector<double>& bounds = bounds_of(gr);
+      const auto from = hist.begin() + static_cast<std::ptrdiff_t>(static_cast<std::size_t>(gr) * bins);
+      auto b = cut_profile(std::vector<long>(from, from + static_cast<std::ptrdiff_t>(bins)), bounds.front(),
+                           bounds.back(), w, static_cast<int>(bounds.size()) - 1, min_width);
+      if (!b.empty()) bounds = std::move(b);
+    }
+  };
+  auto find = [](const std::vector<double>& b, double v) {
+    const auto it = std::upper_bound(b.begin() + 1, b.end() - 1, v);
+    return static_cast<int>(it - (b.begin() + 1));
+  };
+  if (grid[0] > 1)
+    level(0, 1, [](const double*) { return 0; }, [&](int) -> std::vector<double>& { return dec.x_bounds(); });
+  if (grid[1] > 1)
+    level(1, grid[0], [&](const double* p) { return find(dec.x_bounds(), p[0]); },
+          [&](int k) -> std::vector<double>& { return dec.y_bounds(k); });
+  if constexpr (D == 3) {
+    if (grid[2] > 1)
+      level(2, grid[0] * grid[1],
+            [&](const double* p) {
+              const int k = find(dec.x_bounds(), p[0]);
+              return k * grid[1] + find(dec.y_bounds(k), p[1]);
+            },
+            [&](int st) -> std::vector<double>& { return dec.z_bounds(st); });
+  }
+}
+
 // Boundary iterations without advancing the physics, by particle count, until E_max < e_d (at
 // most 1000). No particle moves, so every move is one spacing, and the next split depends on the
 // split alone: when a move would return to a split already left, the moves have entered a cycle
@@ -140,5 +194,7 @@ io::json LoadBalance<D>::summary(double check_time_share, double critical_path_s
 
 template class LoadBalance<2>;
 template class LoadBalance<3>;
+template void initial_cut(const Solver<2>&, comm::Decomposition<2>&, double);
+template void initial_cut(const Solver<3>&, comm::Decomposition<3>&, double);
 
 }  // namespace sph::balance

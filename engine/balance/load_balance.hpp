@@ -15,13 +15,19 @@
 
 namespace sph::balance {
 
+// load_balance.initial's first part, before the particles are distributed (every rank holds them
+// all, and computes the same boundaries): the boundaries that split the particle measure's
+// profiles evenly, each subdomain at least min_width wide. No MPI.
+template <int D>
+void initial_cut(const Solver<D>& solver, comm::Decomposition<D>& dec, double min_width);
+
 template <int D>
 class LoadBalance {
  public:
   LoadBalance(const io::CaseConfig& cfg, MPI_Comm comm);
 
   // Before the first step (more than one rank): the move rules, and with load_balance.initial
-  // (not on a restart) boundary iterations by particle count.
+  // (not on a restart) boundary iterations by particle count, from initial_cut's boundaries.
   void start(Solver<D>& solver, comm::Exchange<D>& exchange, bool restarted);
   // After every step; every load_balance.interval steps: measure, record E_max and move the
   // boundaries by the reference distances of the particles that crossed since the last check.

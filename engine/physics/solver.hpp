@@ -170,8 +170,10 @@ class Solver {
   const std::vector<double>& mass() const { return mass_; }
   const std::vector<std::uint32_t>& fluid_index() const { return fluid_idx_; }
   const std::vector<std::uint32_t>& ghost_index() const { return ghost_idx_; }
-  // The ghosts that some owned fluid particle's support reaches (interpolated every stage).
+  // The ghosts that some fluid particle's support reaches (interpolated every stage): the owned
+  // ghosts that local fluid reaches, and the halo copies that owned fluid reaches.
   std::size_t active_ghost_count() const { return ghost_active_.size(); }
+  const std::vector<std::uint32_t>& active_ghosts() const { return ghost_active_; }
   // λ: the smallest eigenvalue of B per particle (where Gershgorin bounds it above 0.75, that bound).
   const std::vector<double>& lambda() const { return lambda_; }
   // The wall node of ghost particle i (sorted index).

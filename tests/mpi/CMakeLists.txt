@@ -110,6 +110,15 @@ add_test(NAME mpi_lb_initial_stops_np2
          COMMAND bash -c "out=$(mktemp -d) && ${SPH_MPIRUN_STR} -np 2 $<TARGET_FILE:sph-engine> run ${SPH_CASES}/dam_break_2d.json --out $out --quiet --set time.end=0.002 --set output.snapshot_interval=0 --set load_balance.measure=particles --set load_balance.initial=true --set load_balance.tolerance=0 && python3 ${CMAKE_CURRENT_SOURCE_DIR}/lb_initial.py $out/summary.json")
 set_tests_properties(mpi_lb_initial_stops_np2 PROPERTIES LABELS mpi TIMEOUT 120)
 
+# The initial balance's direct cut (tests/mpi/lb_cut.py): from the "auto" split, which leaves all
+# the 2D column's fluid on rank 0, and from 3D grids split along two axes, one reshuffle balances
+# the particle counts to within the default tolerance (0.1), and the iterations stop at once.
+add_test(NAME mpi_lb_initial_cut_2d_np2
+         COMMAND bash -c "out=$(mktemp -d) && ${SPH_MPIRUN_STR} -np 2 $<TARGET_FILE:sph-engine> run ${SPH_CASES}/dam_break_2d.json --out $out --quiet --set time.end=0.002 --set output.snapshot_interval=0 --set load_balance.measure=particles --set load_balance.initial=true && python3 ${CMAKE_CURRENT_SOURCE_DIR}/lb_cut.py $out/summary.json 1 0.02")
+add_test(NAME mpi_lb_initial_cut_3d_np4
+         COMMAND bash -c "out=$(mktemp -d) && ${SPH_MPIRUN_STR} -np 4 $<TARGET_FILE:sph-engine> run ${SPH_CASES}/dam_break_3d.json --out $out --quiet --set particle_spacing=0.05 --set time.end=0.002 --set output.snapshot_interval=0 --set decomposition.grid=[2,2,1] --set load_balance.measure=particles --set load_balance.initial=true && python3 ${CMAKE_CURRENT_SOURCE_DIR}/lb_cut.py $out/summary.json 1 0.1")
+set_tests_properties(mpi_lb_initial_cut_2d_np2 mpi_lb_initial_cut_3d_np4 PROPERTIES LABELS mpi TIMEOUT 120)
+
 # The SPH CPU time where ranks share cores (tests/mpi/sph_cpu.py): 4 ranks on this machine's 2
 # cores, against 1 rank.
 add_test(NAME mpi_sph_cpu_shared_cores_np4

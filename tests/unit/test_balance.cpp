@@ -1,5 +1,6 @@
 // The boundary update of the load balancer (seed §4.2) against its invariants.
 #include <algorithm>
+#include <cmath>
 
 #include <gtest/gtest.h>
 
@@ -118,6 +119,59 @@ TEST(Balance, NeighbourSetsStaySymmetricWhenASubdomainIsExactlyOneHaloWide) {
   const MoveRules rules{0.05, halo, 0.0, true};
   for (int it = 0; it < 100; ++it) rebalance(moved, {1, 50, 1}, rules);
   EXPECT_DOUBLE_EQ(moved.x_bounds()[2] - moved.x_bounds()[1], halo);
+}
+
+TEST(Balance, CutProfileSplitsTheLoadEvenlyAtBinEdges) {
+  using sph::balance::cut_profile;
+  // Ten bins of width 0.5 on [0, 5]: all the load in the first half, evenly.
+  const std::vector<long> h = {4, 4, 4, 4, 4, 0, 0, 0, 0, 0};
+  auto b = cut_profile(h, 0, 5, 0.5, 2, 0.1);
+  ASSERT_EQ(b.size(), 3u);
+  EXPECT_DOUBLE_EQ(b[0], 0);
+  EXPECT_DOUBLE_EQ(b[2], 5);
+  // 20 in all, 10 a part: the edges 1.0 and 1.5 have 8 and 12 below them, equally near; a tie
+  // keeps the first edge that reaches the part's load (1.5).
+  EXPECT_DOUBLE_EQ(b[1], 1.5);
+  // Four parts of a uniform profile: at the quarters.
+  const std::vector<long> u(8, 3);
+  b = cut_profile(u, 0, 8, 1, 4, 0.5);
+  ASSERT_EQ(b.size(), 5u);
+  for (int k = 0; k <= 4; ++k) EXPECT_DOUBLE_EQ(b[static_cast<std::size_t>(k)], 2.0 * k);
+  // The nearer edge: of 13, half is 6.5; 3 lie below the edge at 1 and 12 below the edge at 2.
+  b = cut_profile({3, 9, 1}, 0, 3, 1, 2, 0.1);
+  EXPECT_DOUBLE_EQ(b[1], 1.0);
+  // Of 12, half is 6: 2 below the edge at 2, 11 below the edge at 3.
+  b = cut_profile({1, 1, 9, 1}, 0, 4, 1, 2, 0.1);
+  EXPECT_DOUBLE_EQ(b[1], 2.0);
+}
+
+TEST(Balance, CutProfileKeepsEveryPartAtLeastMinWidthAndGivesUpWhenItCannot) {
+  using sph::balance::cut_profile;
+  // Everything in one bin: three parts squeezed around it, none thinner than 0.4.
+  const std::vector<long> h = {0, 0, 0, 0, 30, 0, 0, 0, 0, 0};
+  auto b = cut_profile(h, 0, 10, 1, 3, 0.4);
+  ASSERT_EQ(b.size(), 4u);
+  for (std::size_t k = 1; k < b.size(); ++k) EXPECT_GE(b[k] - b[k - 1], 0.4 - 1e-12);
+  EXPECT_GT(b[1], 0);
+  EXPECT_LT(b[2], 10);
+  // The load at the right end: the boundaries are pushed back inside.
+  b = cut_profile({0, 0, 0, 0, 5}, 0, 5, 1, 3, 0.5);
+  ASSERT_EQ(b.size(), 4u);
+  for (std::size_t k = 1; k < b.size(); ++k) EXPECT_GE(b[k] - b[k - 1], 0.5 - 1e-12);
+  EXPECT_DOUBLE_EQ(b[3], 5);
+  // No load, or parts that cannot be min_width wide: nothing.
+  EXPECT_TRUE(cut_profile({0, 0, 0}, 0, 3, 1, 2, 0.1).empty());
+  EXPECT_TRUE(cut_profile({1, 1, 1}, 0, 3, 1, 4, 1.0).empty());
+}
+
+TEST(Balance, ProfileBinClampsToTheEnds) {
+  using sph::balance::profile_bin;
+  EXPECT_EQ(profile_bin(-1.0, 0, 0.5, 10), 0u);
+  EXPECT_EQ(profile_bin(0.0, 0, 0.5, 10), 0u);
+  EXPECT_EQ(profile_bin(0.74, 0, 0.5, 10), 1u);
+  EXPECT_EQ(profile_bin(4.99, 0, 0.5, 10), 9u);
+  EXPECT_EQ(profile_bin(7.0, 0, 0.5, 10), 9u);
+  EXPECT_EQ(profile_bin(std::nan(""), 0, 0.5, 10), 0u);
 }
 
 }  // namespace
