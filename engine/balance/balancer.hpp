@@ -57,9 +57,10 @@ inline bool move_boundary(std::vector<double>& bounds, std::size_t b, double la,
 
 // The boundaries that cut a load profile into `parts` of equal load: hist[b] is the load in
 // [lo + b w, lo + (b + 1) w). Boundary k goes to the bin edge where the running load first reaches
-// k / parts of the total, or the edge before it where that is nearer; then each part is made at least min_width wide (left to right, then
-// right to left). Returns all parts + 1 boundaries (lo first, hi last), or an empty vector when
-// there is no load or parts of min_width do not fit in [lo, hi] (then nothing should move).
+// k / parts of the total, or to the edge before it where that is nearer; then each part is made at
+// least min_width wide (left to right, then right to left). Returns all parts + 1 boundaries (lo
+// first, hi last), or an empty vector when there is no load or parts of min_width do not fit in
+// [lo, hi] (then nothing should move).
 inline std::vector<double> cut_profile(const std::vector<long>& hist, double lo, double hi, double w, int parts,
                                        double min_width) {
   if (parts < 1 || !(hi > lo) || parts * min_width > hi - lo) return {};
