@@ -77,21 +77,19 @@ void initial_cut(const Solver<D>& solver, comm::Decomposition<D>& dec, double mi
       if (!b.empty()) bounds = std::move(b);
     }
   };
-  auto find = [](const std::vector<double>& b, double v) {
-    const auto it = std::upper_bound(b.begin() + 1, b.end() - 1, v);
-    return static_cast<int>(it - (b.begin() + 1));
-  };
+  // the subdomain coordinates of a position, by the boundaries placed so far
+  auto at = [&](const double* p) { return dec.coords_of(dec.owner(p)); };
   if (grid[0] > 1)
     level(0, 1, [](const double*) { return 0; }, [&](int) -> std::vector<double>& { return dec.x_bounds(); });
   if (grid[1] > 1)
-    level(1, grid[0], [&](const double* p) { return find(dec.x_bounds(), p[0]); },
+    level(1, grid[0], [&](const double* p) { return at(p)[0]; },
           [&](int k) -> std::vector<double>& { return dec.y_bounds(k); });
   if constexpr (D == 3) {
     if (grid[2] > 1)
       level(2, grid[0] * grid[1],
             [&](const double* p) {
-              const int k = find(dec.x_bounds(), p[0]);
-              return k * grid[1] + find(dec.y_bounds(k), p[1]);
+              const auto c = at(p);
+              return c[0] * grid[1] + c[1];
             },
             [&](int st) -> std::vector<double>& { return dec.z_bounds(st); });
   }

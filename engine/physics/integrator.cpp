@@ -179,7 +179,7 @@ bool Solver<D>::begin_next_step() {
   begin_refresh(group_state);
   state_in_flight_ = true;
   ghost_pass_tank(ghost_first_q_.data(), ghost_first_q_.size());
-  compute_volumes(0);
+  compute_volumes();
   density_gradient_gather(state_first_q_.data(), state_first_q_.size());
   begun_ = true;
   return true;

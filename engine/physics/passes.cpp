@@ -22,7 +22,7 @@ namespace sph {
 
 template <int D>
 void Solver<D>::density_gradient_pass() {
-  compute_volumes(2);
+  compute_volumes();
   density_gradient_gather(nullptr, fluid_idx_.size());
 }
 
@@ -89,21 +89,23 @@ void finish_gradient(const double* ai, double& lambda, double* grad, double* nor
 }  // namespace
 
 template <int D>
-void Solver<D>::compute_volumes(int part) {
-  // V_j = m_j / ρ_j (elementwise: the same bits whichever part computes it). Part 0 and 2: every
-  // local particle (part 0 before the state refresh lands: the unready ones get stale values,
-  // read by no work until part 1); part 1: the unready ones again (split_for_overlap), after it.
+void Solver<D>::compute_volumes() {
+  // V_j = m_j / ρ_j of every local particle (elementwise: the same bits whichever call computes
+  // it). Before the state refresh lands, the unready particles get stale values, which no work
+  // reads until update_unready_volumes.
   const std::size_t n = rho_.size();
-  if (part == 1 && state_ready_.size() == n) {
-    const std::uint32_t* u = unready_idx_.data();
-    const std::size_t nu = unready_idx_.size();
-#pragma omp parallel for schedule(static)
-    for (std::size_t k = 0; k < nu; ++k) volume_[u[k]] = mass_[u[k]] / rho_[u[k]];
-    return;
-  }
   volume_.resize(n);
 #pragma omp parallel for schedule(static)
   for (std::size_t i = 0; i < n; ++i) volume_[i] = mass_[i] / rho_[i];
+}
+
+template <int D>
+void Solver<D>::update_unready_volumes() {
+  // The particles whose state the refresh brings (split_for_overlap), again, after it.
+  const std::uint32_t* u = unready_idx_.data();
+  const std::size_t nu = unready_idx_.size();
+#pragma omp parallel for schedule(static)
+  for (std::size_t k = 0; k < nu; ++k) volume_[u[k]] = mass_[u[k]] / rho_[u[k]];
 }
 
 template <int D>
@@ -304,7 +306,7 @@ void Solver<D>::compute_rates(bool with_shifting) {
     if (state_in_flight_) end_refresh();
     state_in_flight_ = false;
     ghost_pass_solids();
-    compute_volumes(2);
+    compute_volumes();
     density_gradient_gather(nullptr, fluid_idx_.size());
     refresh(group_gradient);
     force_.assign(solids_.size() * D, ExactSum{});
@@ -329,14 +331,14 @@ void Solver<D>::compute_rates(bool with_shifting) {
   const std::uint32_t* GL = ghost_last_q_.data();
   if (!begun_) {  // unless begin_next_step did it
     ghost_pass_tank(GF, ghost_first_q_.size());
-    compute_volumes(0);
+    compute_volumes();
     density_gradient_gather(state_first_q_.data(), state_first_q_.size());
   }
   begun_ = false;
   if (state_in_flight_) end_refresh();
   state_in_flight_ = false;
   ghost_pass_tank(GL, ghost_last_q_.size());
-  compute_volumes(1);
+  update_unready_volumes();
   density_gradient_gather(state_last_q_.data(), state_last_q_.size());
   begin_refresh(group_gradient);
   double max_a2 = 0;
@@ -356,19 +358,19 @@ void Solver<D>::compute_rates(bool with_shifting) {
 template <int D>
 void Solver<D>::split_for_overlap() {
   // Which work reads halo data, once per list build (the lists, the halo and the active ghosts are
-  // fixed until the next one). state_ready_[j]: j's state is final before the state refresh lands
+  // fixed until the next one). ready[j]: j's state is final before the state refresh lands
   // (owned fluid; a ghost that is inactive or whose node list holds owned fluid only).
   const std::size_t n = key_.size();
   auto halo_fluid = [&](std::uint32_t j) { return !owned_[j] && ghost_ref_[j] < 0; };
-  state_ready_.assign(n, 0);
-  for (std::size_t i = 0; i < n; ++i) state_ready_[i] = ghost_ref_[i] >= 0 || owned_[i];
+  std::vector<std::uint8_t> ready(n);
+  for (std::size_t i = 0; i < n; ++i) ready[i] = ghost_ref_[i] >= 0 || owned_[i];
   ghost_first_q_.clear();
   ghost_last_q_.clear();
   for (std::size_t q = 0; q + 1 < gnode_off_.size(); ++q) {
     bool clean = true;
     for (std::uint32_t m = gnode_off_[q]; m < gnode_off_[q + 1]; ++m) clean &= !halo_fluid(gnode_j_[m]);
     (clean ? ghost_first_q_ : ghost_last_q_).push_back(static_cast<std::uint32_t>(q));
-    if (!clean) state_ready_[ghost_active_[q]] = 0;
+    if (!clean) ready[ghost_active_[q]] = 0;
   }
   state_first_q_.clear();
   state_last_q_.clear();
@@ -380,8 +382,8 @@ void Solver<D>::split_for_overlap() {
   std::vector<std::uint32_t> unready(n + 1, 0), halo(n + 1, 0);
   unready_idx_.clear();
   for (std::size_t j = 0; j < n; ++j) {
-    if (!state_ready_[j]) unready_idx_.push_back(static_cast<std::uint32_t>(j));
-    unready[j + 1] = unready[j] + (state_ready_[j] ? 0u : 1u);
+    if (!ready[j]) unready_idx_.push_back(static_cast<std::uint32_t>(j));
+    unready[j + 1] = unready[j] + (ready[j] ? 0u : 1u);
     halo[j + 1] = halo[j] + (halo_fluid(static_cast<std::uint32_t>(j)) ? 1u : 0u);
   }
   // Each particle's two verdicts (bit 0: state first, bit 1: gradients first), threaded; then
@@ -405,12 +407,14 @@ void Solver<D>::split_for_overlap() {
 
 template void Solver<2>::density_gradient_pass();
 template void Solver<2>::density_gradient_gather(const std::uint32_t*, std::size_t);
-template void Solver<2>::compute_volumes(int);
+template void Solver<2>::compute_volumes();
+template void Solver<2>::update_unready_volumes();
 template void Solver<2>::split_for_overlap();
 template void Solver<2>::compute_rates(bool);
 template void Solver<3>::density_gradient_pass();
 template void Solver<3>::density_gradient_gather(const std::uint32_t*, std::size_t);
-template void Solver<3>::compute_volumes(int);
+template void Solver<3>::compute_volumes();
+template void Solver<3>::update_unready_volumes();
 template void Solver<3>::split_for_overlap();
 template void Solver<3>::compute_rates(bool);
 

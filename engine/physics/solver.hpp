@@ -270,7 +270,8 @@ class Solver {
   template <bool Delta, bool Shift, bool Solids>
   void force_pass(const std::uint32_t* qs, std::size_t nq, double& max_a2);
   void density_gradient_gather(const std::uint32_t* qs, std::size_t nq);  // full lists, gather, threaded
-  void compute_volumes(int part);  // volume_: 0 and 2 every particle, 1 the unready ones again
+  void compute_volumes();         // volume_ of every local particle
+  void update_unready_volumes();  // volume_ of unready_idx_'s particles, after the state refresh
   // The parts of the gather form's passes around the halo refreshes (compute_rates), at a build.
   void split_for_overlap();
   void build_gather_lists();        // the full Verlet list of every owned fluid particle
@@ -358,8 +359,8 @@ class Solver {
   // (grad_first: its force terms need no refreshed gradient), and the others.
   std::vector<std::uint32_t> ghost_first_q_, ghost_last_q_, state_first_q_, state_last_q_;
   std::vector<std::uint32_t> grad_first_q_, grad_last_q_;
-  std::vector<std::uint8_t> state_ready_;  // per local particle, see split_for_overlap
-  std::vector<std::uint32_t> unready_idx_;  // the local particles with !state_ready_, ascending
+  // The local particles whose state the state refresh brings (split_for_overlap), ascending.
+  std::vector<std::uint32_t> unready_idx_;
   bool state_in_flight_ = false;           // step() began a state refresh; compute_rates ends it
   bool begun_ = false;                     // begin_next_step did the first parts of the predictor
   // The last step's list decision: the reduced displacement, speed and |a| at its start, its dt,

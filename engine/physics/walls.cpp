@@ -25,8 +25,8 @@ void Solver<D>::select_active_ghosts() {
   // A ghost's values matter in this step only if a fluid particle (owned or a halo copy; for a halo
   // copy of a ghost, an owned one) can come within the kernel support of it, or it lies in a
   // pressure probe's support. Those ghosts are active: each keeps the fluid particles within
-  // support + skin of its node, in the canonical order, for ghost_pass. Inactive ghosts hold the dry-wall state (p = 0, ρ = ρ0, u = 0) that
-  // ghost_pass gives a node with no fluid.
+  // support + skin of its node, in the canonical order, for ghost_pass. Inactive ghosts hold the
+  // dry-wall state (p = 0, ρ = ρ0, u = 0) that ghost_pass gives a node with no fluid.
   // Halo copies of ghosts are selected and interpolated here too, not refreshed from their owner:
   // the halo (halo_width) holds every fluid particle within support + skin of the node of any
   // ghost that owned fluid can reach, so such a ghost gets the same neighbours in the same order,
